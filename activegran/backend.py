@@ -1,0 +1,59 @@
+"""The one place where Taichi is initialised (STYLE: ``ti.init`` in exactly one place).
+
+Everything that needs Taichi calls :func:`init` first; it is idempotent, so the
+CLI, the API and the test suite can all call it.  The first call fixes the
+architecture and thread count for the rest of the process.
+"""
+
+from __future__ import annotations
+
+import os
+
+_STATE: dict = {}
+
+ARCHES = ("cpu", "cuda")
+
+
+class BackendError(RuntimeError):
+    """Taichi could not be started as asked."""
+
+
+def init(arch: str = "cpu", threads: int | None = None, debug: bool = False):
+    """Initialise Taichi once per process and return the ``taichi`` module.
+
+    arch: ``"cpu"`` (default, always available) or ``"cuda"``.
+    threads: CPU threads (default: all cores; ``ACTIVEGRAN_THREADS`` overrides).
+    """
+    if arch not in ARCHES:
+        raise BackendError(f"unknown arch {arch!r}: choose one of {', '.join(ARCHES)}")
+    if threads is None and os.environ.get("ACTIVEGRAN_THREADS"):
+        threads = int(os.environ["ACTIVEGRAN_THREADS"])
+    if _STATE:
+        if _STATE["arch"] != arch:
+            raise BackendError(
+                f"Taichi already runs on {_STATE['arch']} in this process; "
+                f"start a new process to use {arch}"
+            )
+        return _STATE["ti"]
+    os.environ.setdefault("TI_LOG_LEVEL", "warn")
+    try:
+        import taichi as ti
+    except ImportError as exc:  # pragma: no cover - taichi is a hard dependency
+        raise BackendError("taichi is not installed: pip install 'taichi==1.7.4'") from exc
+    kwargs = dict(default_fp=ti.f64, default_ip=ti.i32, offline_cache=True, debug=debug,
+                  kernel_profiler=bool(os.environ.get("ACTIVEGRAN_PROFILE")))
+    if arch == "cpu":
+        if threads:
+            kwargs["cpu_max_num_threads"] = int(threads)
+        ti.init(arch=ti.cpu, **kwargs)
+    else:
+        ti.init(arch=ti.cuda, **kwargs)
+        if ti.lang.impl.current_cfg().arch != ti.cuda:
+            raise BackendError("CUDA was asked for but Taichi found no CUDA device: use --arch cpu")
+    _STATE.update(arch=arch, threads=threads, ti=ti)
+    return ti
+
+
+def current_arch() -> str | None:
+    """The architecture Taichi was started on, or None before :func:`init`."""
+    return _STATE.get("arch")

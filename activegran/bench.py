@@ -1,0 +1,74 @@
+"""``activegran bench``: particle-steps per second of the full step, JSON lines out.
+
+Each case builds a Simulation, compresses a loose lattice quickly to a dense
+packing (short, stiff preparation: the timing is of the sheared steady state
+at I = 0.1, not of the preparation), starts shear, runs a warm-up and then
+times ``Engine.step`` alone.  First-call compile time is reported separately
+(``compile_s``: construction to the end of the first step, JIT included).
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+import time
+
+
+def _case(n, b, steps, arch, threads):
+    from .config import load
+    from .simulation import Simulation
+
+    cfg = load(overrides={
+        "system.particles": n, "engine.arch": arch, "engine.threads": threads,
+        "preparation.area_fraction": 0.5, "preparation.duration": 1.0,
+        "preparation.relaxation_time": 0.1, "flow.inertial_number": 0.1,
+    })
+    t0 = time.perf_counter()
+    sim = Simulation([cfg.replace(system__seed=k + 1) for k in range(b)])
+    e = sim.engine
+    e.step()
+    e.steps.to_numpy()
+    compile_s = time.perf_counter() - t0
+    sim.prepare()
+    sim.start_shear()
+    for _ in range(50):
+        e.step()
+    e.steps.to_numpy()
+    if steps <= 0:  # aim at about 3 s of timing
+        t = time.perf_counter()
+        for _ in range(20):
+            e.step()
+        e.steps.to_numpy()
+        per = (time.perf_counter() - t) / 20
+        steps = max(20, int(3.0 / max(per, 1e-7)))
+    r0 = e.rebuilds.to_numpy().sum()
+    t = time.perf_counter()
+    for _ in range(steps):
+        e.step()
+    e.steps.to_numpy()
+    wall = time.perf_counter() - t
+    return dict(
+        particles=n, systems=b, arch=arch, threads=threads or "all", precision="float64",
+        steps=steps, seconds=round(wall, 4),
+        particle_steps_per_s=round(n * b * steps / wall, 1),
+        rebuilds_per_step=round(float(e.rebuilds.to_numpy().sum() - r0) / (b * steps), 4),
+        compile_s=round(compile_s, 3),
+    )
+
+
+def main(args) -> int:
+    from . import backend
+
+    backend.init(arch=args.arch, threads=args.threads or None)
+    cases = [(int(n), 1) for n in args.sizes.split(",") if n]
+    cases += [(args.batch_n, int(b)) for b in args.batches.split(",") if b]
+    rows = []
+    for n, b in cases:
+        row = _case(n, b, args.steps, args.arch, args.threads)
+        rows.append(row)
+        print(json.dumps(row), flush=True)
+    print("\n  N x B          particle-steps/s   compile [s]", file=sys.stderr)
+    for r in rows:
+        print(f"  {r['particles']:>7} x {r['systems']:<4} {r['particle_steps_per_s']:>16.3g}"
+              f"   {r['compile_s']:>8.2f}", file=sys.stderr)
+    return 0

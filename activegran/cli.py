@@ -1,0 +1,170 @@
+"""Command line: ``activegran run | bench | render | info | config``.
+
+Every user error ends in one line on stderr and exit code 2.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+from . import __version__
+from .config import ConfigError
+
+
+class UsageError(Exception):
+    """A bad argument combination (one-line message, exit code 2)."""
+
+
+def _parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="activegran", description=__doc__.splitlines()[0])
+    p.add_argument("--version", action="version", version=f"activegran {__version__}")
+    sub = p.add_subparsers(dest="command", required=True)
+
+    r = sub.add_parser("run", help="simulate one system (SPEC sections 2-6) and write a run file")
+    r.add_argument("config", nargs="?", help="TOML config file (defaults when omitted)")
+    r.add_argument("-I", "--inertial-number", type=float, help="inertial number I (0, 1]")
+    r.add_argument("-A", "--activity", type=float, help="activity A = F/(P d) >= 0")
+    r.add_argument("-N", "--particles", type=int, help="number of disks")
+    r.add_argument("--strain", type=float, help="total shear strain")
+    r.add_argument("--transient", type=float, help="strain discarded before averaging")
+    r.add_argument("--seed", type=int, help="seed of the initial state")
+    r.add_argument("--arch", choices=("cpu", "cuda"), help="Taichi backend")
+    r.add_argument("--set", action="append", default=[], metavar="SECTION.KEY=VALUE",
+                   help="override any config key (repeatable)")
+    r.add_argument("-o", "--output", default="run.h5", help="run file (H5MD) to write")
+    r.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
+
+    b = sub.add_parser("bench", help="throughput (particle-steps/s) as JSON lines")
+    b.add_argument("--sizes", default="1000,10000,100000", help="single-system N list")
+    b.add_argument("--batches", default="8,32", help="batched B list (systems of --batch-n)")
+    b.add_argument("--batch-n", type=int, default=1000)
+    b.add_argument("--steps", type=int, default=0, help="timed steps (0: about 3 s each)")
+    b.add_argument("--arch", choices=("cpu", "cuda"), default="cpu")
+    b.add_argument("--threads", type=int, default=0, help="CPU threads (0: all)")
+
+    i = sub.add_parser("info", help="one line about a run file")
+    i.add_argument("run_file")
+
+    c = sub.add_parser("config", help="print every config key with default and range")
+    c.add_argument("config", nargs="?", help="print this file's effective config instead")
+    c.add_argument("--set", action="append", default=[], metavar="SECTION.KEY=VALUE")
+    return p
+
+
+def _run(args) -> int:
+    from . import config as cfgmod
+
+    overrides = list(args.set)
+    for flag, key in (("inertial_number", "flow.inertial_number"), ("activity", "flow.activity"),
+                      ("particles", "system.particles"), ("strain", "run.strain"),
+                      ("transient", "run.transient_strain"), ("seed", "system.seed"),
+                      ("arch", "engine.arch")):
+        v = getattr(args, flag)
+        if v is not None:
+            overrides.append(f"{key}={v!r}" if isinstance(v, str) else f"{key}={v}")
+    cfg = cfgmod.load(args.config, overrides)
+    out = Path(args.output)
+    if out.suffix.lower() not in (".h5", ".hdf5", ".h5md"):
+        raise UsageError(f"output {out} should end in .h5 (an HDF5/H5MD run file)")
+    from .simulation import Simulation
+
+    sim = Simulation(cfg)
+    summary = sim.run(outputs=[str(out)], progress=not args.quiet)[0]
+    print(format_summary(summary, out, sim))
+    return 0
+
+
+def format_summary(s: dict, path, sim=None) -> str:
+    """The closing one-screen summary of a run."""
+
+    def pm(key, fmt=".4f"):
+        v, e = s[key], s.get(key + "_err", float("nan"))
+        return f"{v:{fmt}} ± {e:{fmt}}"
+
+    lines = [
+        f"activegran run -> {path}",
+        f"  I = {s['inertial_number']:g}   A = {s['activity']:g}   "
+        f"shear rate = {s['shear_rate']:.4g}/tau   dt = {s['time_step']:.3g} tau",
+        f"  averaged over strain {s['strain_averaged']:.2f} ({s['samples']} samples)",
+        f"  mu          = {pm('mu')}",
+        f"  phi         = {pm('phi')}",
+        f"  sigma_yy/P  = {pm('sigma_yy')}",
+        f"  Z           = {pm('coordination', '.3f')}",
+        f"  zeta        = {pm('sliding_fraction', '.3f')}",
+        f"  delta_Z     = {pm('delta_z', '.3f')}",
+        f"  delta_sigma = {pm('delta_sigma')}",
+        f"  angle e-x   = {pm('angle_fx', '.3f')} rad (amplitude {s['amp_fx']:.3f})",
+        f"  angle e-v   = {pm('angle_fv', '.3f')} rad (amplitude {s['amp_fv']:.3f})",
+    ]
+    if sim is not None and getattr(sim, "wall_time", None):
+        n = sim.configs[0].system.particles
+        rate = s["steps"] * n / sim.wall_time
+        lines.append(f"  {s['steps']} steps in {sim.wall_time:.1f} s: {rate:.3g} particle-steps/s")
+    return "\n".join(lines)
+
+
+def _info(args) -> int:
+    from .io import RunFileError, open_run
+
+    try:
+        with open_run(args.run_file) as f:
+            status = f.attrs.get("status", "unknown")
+            g = f["particles/grains"]
+            frames = g["position/value"].shape[0] if "position" in g else 0
+            n = g["diameter"].shape[0]
+            obs = f["observables"]
+            samples = obs["mu/value"].shape[0] if "mu" in obs else 0
+            strain = float(obs["strain/value"][-1]) if samples else 0.0
+            state = {"complete": "complete", "running": "truncated (no summary: killed?)",
+                     "failed": "failed"}.get(str(status), str(status))
+            print(f"{args.run_file}: {state}; N={n}, {frames} frames, {samples} samples, "
+                  f"strain {strain:.3g}")
+    except RunFileError as exc:
+        print(f"activegran: {exc}", file=sys.stderr)
+        return 2
+    return 0
+
+
+def _config(args) -> int:
+    from . import config as cfgmod
+
+    if args.config or args.set:
+        print(cfgmod.load(args.config, args.set).to_toml())
+    else:
+        print(cfgmod.describe())
+    return 0
+
+
+def main(argv=None) -> int:
+    args = _parser().parse_args(argv)
+    from .backend import BackendError
+    from .io import RunFileError
+    from .simulation import SimulationError
+
+    try:
+        if args.command == "run":
+            return _run(args)
+        if args.command == "bench":
+            from .bench import main as bench_main
+
+            return bench_main(args)
+        if args.command == "info":
+            return _info(args)
+        if args.command == "config":
+            return _config(args)
+    except (ConfigError, UsageError, RunFileError, BackendError, SimulationError) as exc:
+        print(f"activegran: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("activegran: interrupted", file=sys.stderr)
+        return 130
+    return 2
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())
+
+
+__all__ = ["main", "format_summary"]

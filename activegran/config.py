@@ -1,0 +1,304 @@
+"""The one way parameters flow in: a frozen, validated config (STYLE).
+
+Sections mirror SPEC.md; every value is in the units of SPEC section 1
+(``d = rho = P = 1`` by default).  Load with :func:`load` (TOML file and/or
+``section.key=value`` overrides); every problem raises :class:`ConfigError`
+with a one-line message naming the key and what is allowed.  No Taichi here.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import tomllib
+
+
+class ConfigError(ValueError):
+    """A config value, key or file is not acceptable (one-line message)."""
+
+
+def _p(default, lo=None, hi=None, lo_open=False, hi_open=False, choices=None, doc=""):
+    meta = dict(lo=lo, hi=hi, lo_open=lo_open, hi_open=hi_open, choices=choices, doc=doc)
+    return field(default=default, metadata=meta)
+
+
+@dataclass(frozen=True)
+class SystemSection:
+    """The grains (SPEC section 2)."""
+
+    particles: int = _p(1000, lo=2, hi=50_000_000, doc="number of disks N")
+    diameter_min: float = _p(0.8, lo=0.0, lo_open=True, doc="smallest diameter [d]")
+    diameter_max: float = _p(1.2, lo=0.0, lo_open=True, doc="largest diameter [d]")
+    density: float = _p(1.0, lo=0.0, lo_open=True, doc="areal mass density rho")
+    seed: int = _p(1, lo=0, hi=2**63 - 1, doc="seed of the initial state")
+
+
+@dataclass(frozen=True)
+class FlowSection:
+    """Imposed shear and activity (SPEC sections 1, 4b)."""
+
+    inertial_number: float = _p(0.1, lo=0.0, hi=1.0, lo_open=True, doc="I = gamma_dot d sqrt(rho/P)")
+    activity: float = _p(0.0, lo=0.0, hi=10.0, doc="A = F/(P d)")
+    pressure: float = _p(1.0, lo=0.0, lo_open=True, doc="target confining pressure P")
+    activity_onset: str = _p("abrupt", choices=("abrupt", "ramp"), doc="switch-on of F at shear start")
+    activity_ramp_strain: float = _p(1.0, lo=0.0, lo_open=True, doc="strain of a linear ramp")
+
+
+@dataclass(frozen=True)
+class ContactSection:
+    """Linear spring-dashpot + tangential spring + Coulomb (SPEC section 3)."""
+
+    stiffness: float = _p(1.0e4, lo=0.0, lo_open=True, doc="k_n [P]")
+    restitution: float = _p(0.1, lo=0.0, hi=1.0, lo_open=True, doc="normal restitution e")
+    stiffness_ratio: float = _p(0.5, lo=0.0, hi=10.0, doc="k_t / k_n")
+    friction: float = _p(0.4, lo=0.0, hi=100.0, doc="Coulomb coefficient mu_p")
+    lever_arm: str = _p(
+        "contact_point",
+        choices=("contact_point", "radius"),
+        doc="torque arm: d_i/2 - delta/2 (conserves angular momentum) or d_i/2",
+    )
+    damping_calibration: str = _p(
+        "exact",
+        choices=("exact", "standard"),
+        doc="exact: gamma_n such that the clipped (never attractive) dashpot restitutes e; "
+        "standard: the textbook linear relation (restitution is then higher than e)",
+    )
+
+
+@dataclass(frozen=True)
+class BarostatSection:
+    """Pressure control on L_y (SPEC section 4): dL_y/dt = L_y (s_yy - P)/(K T_b)."""
+
+    enabled: bool = _p(True)
+    modulus: float = _p(10.0, lo=0.0, lo_open=True, doc="K [P], effective modulus")
+    relaxation_strain: float = _p(0.032, lo=0.0, lo_open=True, doc="T_b * gamma_dot")
+    stress: str = _p("contact", choices=("contact", "total"), doc="stress held: contact or +kinetic")
+
+
+@dataclass(frozen=True)
+class LocostatSection:
+    """Centre-of-mass control (SPEC section 4)."""
+
+    enabled: bool = _p(True)
+    reading: str = _p("time", choices=("time", "rate"), doc="constant read as a time or a rate")
+    constant: float = _p(8e-4, lo=0.0, lo_open=True, doc="tau units (time) or 1/tau (rate)")
+
+
+@dataclass(frozen=True)
+class PreparationSection:
+    """Random gas compressed isotropically to P (SPEC section 4b)."""
+
+    area_fraction: float = _p(0.3, lo=0.05, hi=0.6, doc="initial area fraction")
+    duration: float = _p(20.0, lo=0.0, doc="compression time [tau]")
+    relaxation_time: float = _p(1.0, lo=0.0, lo_open=True, doc="T of the isotropic barostat [tau]")
+    modulus: float = _p(10.0, lo=0.0, lo_open=True, doc="K of the isotropic barostat [P]")
+
+
+@dataclass(frozen=True)
+class RunSection:
+    """Length, time step and output schedule (SPEC sections 5, 6)."""
+
+    strain: float = _p(20.0, lo=0.0, lo_open=True, hi=1e7, doc="total shear strain")
+    transient_strain: float = _p(5.0, lo=0.0, doc="strain discarded before averaging")
+    time_step_fraction: float = _p(0.02, lo=0.0, hi=0.5, lo_open=True, doc="dt / t_c")
+    observable_interval: float = _p(0.02, lo=0.0, lo_open=True, doc="strain between samples")
+    frame_interval: float = _p(1.0, lo=0.0, lo_open=True, doc="strain between saved frames")
+    kymograph_interval: float = _p(0.05, lo=0.0, lo_open=True, doc="strain between kymograph lines")
+    kymograph_width: int = _p(512, lo=8, hi=65536, doc="samples along the line y = 0")
+    error_blocks: int = _p(10, lo=2, hi=10000, doc="blocks for block-average errors")
+
+
+@dataclass(frozen=True)
+class EngineSection:
+    """Numerics that do not change the model."""
+
+    arch: str = _p("cpu", choices=("cpu", "cuda"))
+    threads: int = _p(0, lo=0, hi=4096, doc="CPU threads (0 = all)")
+    skin: float = _p(0.3, lo=0.0, lo_open=True, hi=5.0, doc="Verlet skin [d]")
+    neighbour_capacity: int = _p(32, lo=4, hi=1024, doc="neighbour slots per grain")
+    histogram_bins: int = _p(36, lo=4, hi=3600, doc="bins of the orientation histograms")
+
+
+@dataclass(frozen=True)
+class Config:
+    system: SystemSection = field(default_factory=SystemSection)
+    flow: FlowSection = field(default_factory=FlowSection)
+    contact: ContactSection = field(default_factory=ContactSection)
+    barostat: BarostatSection = field(default_factory=BarostatSection)
+    locostat: LocostatSection = field(default_factory=LocostatSection)
+    preparation: PreparationSection = field(default_factory=PreparationSection)
+    run: RunSection = field(default_factory=RunSection)
+    engine: EngineSection = field(default_factory=EngineSection)
+
+    def replace(self, **dotted) -> Config:
+        """New config with ``section__key=value`` or ``{"section.key": value}`` overrides."""
+        return from_dict(to_dict(self), {k.replace("__", "."): v for k, v in dotted.items()})
+
+    def to_toml(self) -> str:
+        return to_toml(self)
+
+
+SECTIONS = {f.name: f.type for f in dataclasses.fields(Config)}
+_SECTION_CLASSES = {f.name: f.default_factory for f in dataclasses.fields(Config)}
+
+# Keys that may differ between systems advanced together (SPEC: one launch, B systems).
+PER_SYSTEM_KEYS = ("flow.inertial_number", "flow.activity", "system.seed")
+
+
+def _check_value(where: str, f: dataclasses.Field, value):
+    meta = f.metadata
+    kind = type(f.default)
+    if kind is bool:
+        if not isinstance(value, bool):
+            raise ConfigError(f"{where} must be true or false, got {value!r}")
+        return value
+    if kind is int:
+        if isinstance(value, bool) or not isinstance(value, int):
+            if isinstance(value, float) and value.is_integer():
+                value = int(value)
+            else:
+                raise ConfigError(f"{where} must be an integer, got {value!r}")
+    elif kind is float:
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise ConfigError(f"{where} must be a number, got {value!r}")
+        value = float(value)
+        if not math.isfinite(value):
+            raise ConfigError(f"{where} must be finite, got {value!r}")
+    elif kind is str:
+        if not isinstance(value, str):
+            raise ConfigError(f"{where} must be a string, got {value!r}")
+        if meta["choices"] and value not in meta["choices"]:
+            raise ConfigError(f"{where} must be one of {', '.join(meta['choices'])}; got {value!r}")
+        return value
+    lo, hi = meta["lo"], meta["hi"]
+    bad = (
+        (lo is not None and (value < lo or (meta["lo_open"] and value == lo)))
+        or (hi is not None and (value > hi or (meta["hi_open"] and value == hi)))
+    )
+    if bad:
+        left = "(" if meta["lo_open"] else "["
+        right = ")" if meta["hi_open"] else "]"
+        lo_s = "-inf" if lo is None else f"{lo:g}"
+        hi_s = "inf" if hi is None else f"{hi:g}"
+        raise ConfigError(f"{where} = {value!r} is out of range: allowed {left}{lo_s}, {hi_s}{right}")
+    return value
+
+
+def _cross_checks(cfg: Config):
+    s = cfg.system
+    if s.diameter_max < s.diameter_min:
+        raise ConfigError(
+            f"system.diameter_max = {s.diameter_max} is below system.diameter_min = {s.diameter_min}"
+        )
+    if cfg.run.transient_strain >= cfg.run.strain:
+        raise ConfigError(
+            f"run.transient_strain = {cfg.run.transient_strain} must be below run.strain = "
+            f"{cfg.run.strain}: nothing would be averaged"
+        )
+
+
+def from_dict(data: dict, overrides: dict | None = None) -> Config:
+    """Build a validated Config from nested ``{section: {key: value}}`` plus dotted overrides."""
+    if not isinstance(data, dict):
+        raise ConfigError("config must be a table of sections")
+    merged: dict = {}
+    for sec, body in data.items():
+        if sec not in SECTIONS:
+            raise ConfigError(f"unknown config section [{sec}]: allowed {', '.join(SECTIONS)}")
+        if not isinstance(body, dict):
+            raise ConfigError(f"config section [{sec}] must be a table, got {body!r}")
+        merged[sec] = dict(body)
+    for key, value in (overrides or {}).items():
+        sec, _, name = key.partition(".")
+        if not name or sec not in SECTIONS:
+            raise ConfigError(f"unknown config key {key!r}: use section.key, sections {', '.join(SECTIONS)}")
+        merged.setdefault(sec, {})[name] = value
+    sections = {}
+    for sec, cls in _SECTION_CLASSES.items():
+        body = merged.get(sec, {})
+        fields = {f.name: f for f in dataclasses.fields(cls)}
+        for name in body:
+            if name not in fields:
+                raise ConfigError(
+                    f"unknown config key {sec}.{name}: allowed {', '.join(sorted(fields))}"
+                )
+        kwargs = {name: _check_value(f"{sec}.{name}", fields[name], v) for name, v in body.items()}
+        sections[sec] = cls(**kwargs)
+    cfg = Config(**sections)
+    _cross_checks(cfg)
+    return cfg
+
+
+def parse_override(text: str) -> tuple[str, object]:
+    """``"section.key=value"`` with the value read as TOML (bare words become strings)."""
+    key, eq, raw = text.partition("=")
+    key = key.strip()
+    if not eq or not key:
+        raise ConfigError(f"override {text!r} must look like section.key=value")
+    raw = raw.strip()
+    try:
+        value = tomllib.loads(f"v = {raw}")["v"]
+    except tomllib.TOMLDecodeError:
+        value = raw
+    return key, value
+
+
+def load(path: str | Path | None = None, overrides: dict | list | None = None) -> Config:
+    """Config from an optional TOML file, then overrides (dict or list of ``k=v`` strings)."""
+    data: dict = {}
+    if path is not None:
+        p = Path(path)
+        try:
+            data = tomllib.loads(p.read_text())
+        except FileNotFoundError:
+            raise ConfigError(f"config file {p} does not exist") from None
+        except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
+            raise ConfigError(f"config file {p} is not valid TOML: {exc}") from None
+    if isinstance(overrides, (list, tuple)):
+        overrides = dict(parse_override(o) for o in overrides)
+    return from_dict(data, overrides)
+
+
+def to_dict(cfg: Config) -> dict:
+    return {sec: dataclasses.asdict(getattr(cfg, sec)) for sec in SECTIONS}
+
+
+def _toml_value(v) -> str:
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, str):
+        return '"' + v.replace("\\", "\\\\").replace('"', '\\"') + '"'
+    if isinstance(v, float):
+        return repr(v)
+    return str(v)
+
+
+def to_toml(cfg: Config) -> str:
+    """The full effective config as TOML text (round-trips through :func:`load`)."""
+    lines = []
+    for sec, body in to_dict(cfg).items():
+        lines.append(f"[{sec}]")
+        lines.extend(f"{k} = {_toml_value(v)}" for k, v in body.items())
+        lines.append("")
+    return "\n".join(lines)
+
+
+def describe() -> str:
+    """Every key with its default, range and meaning (for ``activegran config``)."""
+    out = []
+    for sec, cls in _SECTION_CLASSES.items():
+        out.append(f"[{sec}]")
+        for f in dataclasses.fields(cls):
+            m = f.metadata
+            rng = ""
+            if m.get("choices"):
+                rng = " | ".join(m["choices"])
+            elif m.get("lo") is not None or m.get("hi") is not None:
+                lo = m["lo"] if m["lo"] is not None else "-inf"
+                hi = m["hi"] if m["hi"] is not None else "inf"
+                rng = f"{lo} .. {hi}"
+            out.append(f"  {f.name} = {_toml_value(f.default)}   # {m.get('doc', '')} {rng}".rstrip())
+    return "\n".join(out)

@@ -1,0 +1,695 @@
+"""The numerical core: B independent sheared systems advanced in the same launches.
+
+Fields all carry a leading system axis ``b``.  One call of :meth:`Engine.step`
+is one velocity-Verlet step for every running system, in this order (each
+numbered phase is one top-level loop of the one ``step`` kernel):
+
+1. per system: locostat correction from the last step's centre-of-mass
+   velocity; barostat box rate from the last step's stress; new box lengths,
+   Lees-Edwards offset (rate ``gamma_dot * L_y(t)``), strain and time;
+   active-force amplitude (abrupt or ramped onset)                 (SPEC 4, 4b)
+2. per block of grains: half kick, drift, affine rescale of positions with
+   the box, Lees-Edwards wrap (position shift and velocity jump); largest
+   displacement since the last neighbour build                      (SPEC 4, 5)
+3. per system: rebuild decision from the skin criterion; reset of the cell bins
+4. per grain (only systems that rebuild): bin into the cell grid
+5. per grain (only systems that rebuild): Verlet list from the 3x3 cells around
+   the grain, the rows across the sheared boundary looked up at the shifted
+   ``x``; sorted by partner index; tangential history carried over
+6. per block of grains: contact forces from both sides of each pair (each grain
+   writes only its own force, torque and history: no float atomics), active
+   force, second half kick, per-block partial sums of stress, contacts,
+   momentum and kinetic stress                                      (SPEC 3, 5, 6)
+7. per system: totals of the partial sums in a fixed order (deterministic for
+   any thread count), instantaneous observables and their running sums.
+
+Nothing here knows about files, pictures or configs: the Simulation passes
+plain numbers in.
+"""
+
+
+import math
+from types import SimpleNamespace
+
+import numpy as np
+
+from . import backend
+from .geometry import taichi_funcs
+
+ti = backend.init()
+
+from .contact import ContactLaw, evaluate  # noqa: E402  (needs Taichi initialised)
+
+# Instantaneous per-system observables computed every step (phase 7).
+INSTANT = (
+    "sigma_xx",
+    "sigma_xy",
+    "sigma_yx",
+    "sigma_yy",
+    "kinetic_xx",
+    "kinetic_xy",
+    "kinetic_yy",
+    "coordination",
+    "sliding_per_grain",
+    "velocity_cm_x",
+    "velocity_cm_y",
+    "kinetic_energy",
+    "rotational_energy",
+    "area_fraction",
+    "box_lx",
+    "box_ly",
+)
+_Q = {name: k for k, name in enumerate(INSTANT)}
+NQ = len(INSTANT)
+Q = SimpleNamespace(**_Q)  # Q.sigma_xx: column of that observable
+# raw partial sums per block (phase 6)
+_RAW = ("s_xx", "s_xy", "s_yx", "s_yy", "contacts", "sliding", "p_x", "p_y",
+        "k_xx", "k_xy", "k_yy", "k_rot")
+_R = {name: k for k, name in enumerate(_RAW)}
+NRAW = len(_RAW)
+R = SimpleNamespace(**_R)
+
+MODE_COMPRESS = 0  # isotropic pressure control, no shear, no activity (SPEC 4b)
+MODE_SHEAR = 1     # Lees-Edwards shear, barostat on L_y, activity on (SPEC 4)
+
+FLAG_NEIGHBOUR_OVERFLOW = 1
+FLAG_CELL_OVERFLOW = 2
+
+
+@ti.data_oriented
+class Engine:
+    """State and kernels for ``systems`` x ``particles`` grains.
+
+    Parameters (plain numbers, shared by all systems): ``time_step`` [tau],
+    ``law`` contact constants, ``pressure`` [P d^-1], ``skin`` [d], grid sizes.
+    Per-system numbers (shear rate, active force, barostat constants, ...) are set
+    with :meth:`set_system`.
+    """
+
+    def __init__(
+        self,
+        systems: int,
+        particles: int,
+        *,
+        time_step: float,
+        normal_stiffness: float,
+        tangential_stiffness: float,
+        friction: float,
+        damping_ratio: float,
+        pressure: float,
+        skin: float,
+        max_diameter: float,
+        min_diameter: float,
+        max_box,
+        neighbour_capacity: int = 32,
+        histogram_bins: int = 36,
+        block_size=None,
+        lever_arm="contact_point",
+    ):
+        B, N = int(systems), int(particles)
+        self.B, self.N = B, N
+        self.C = int(neighbour_capacity)
+        if block_size is None:
+            block_size = 64 if backend.current_arch() == "cpu" else 8
+        self.BS = int(block_size)
+        self.NB = (N + self.BS - 1) // self.BS
+        self.dt = float(time_step)
+        self.pressure = float(pressure)
+        self.skin = float(skin)
+        self.cell_width_min = float(max_diameter + skin)
+        # contact constants and time step live in fields: changing them needs no recompile
+        self.law_constants = ti.field(ti.f64, shape=5)
+        self.time_step = ti.field(ti.f64, shape=())
+        # static cell grid: at most cap_x * cap_y cells per system, each with cell_cap slots
+        # (rounded up to a multiple of 4 so that similar systems share compiled kernels)
+        self.cap_x = 4 * ((max(1, int(max_box[0] / self.cell_width_min)) + 3) // 4)
+        self.cap_y = 4 * ((max(1, int(max_box[1] / self.cell_width_min)) + 3) // 4)
+        self.cells = self.cap_x * self.cap_y
+        w = 1.5 * self.cell_width_min
+        self.cell_cap = int(0.907 * (w + min_diameter) ** 2 / (math.pi * min_diameter**2 / 4)) + 4
+        self.nbins = int(histogram_bins)
+        self.nq, self.nraw = len(INSTANT), len(_RAW)
+
+        f64, i32 = ti.f64, ti.i32
+        # per-grain state
+        self.x = ti.Vector.field(2, f64, shape=(B, N))
+        self.u = ti.Vector.field(2, f64, shape=(B, N))        # velocity at integer steps
+        self.uh = ti.Vector.field(2, f64, shape=(B, N))       # half-step velocity (read by pairs)
+        self.up = ti.Vector.field(2, f64, shape=(B, N))       # predicted full-step velocity
+        self.theta = ti.field(f64, shape=(B, N))
+        self.omega = ti.field(f64, shape=(B, N))
+        self.omegah = ti.field(f64, shape=(B, N))
+        self.force = ti.Vector.field(2, f64, shape=(B, N))    # contacts + active
+        self.torque = ti.field(f64, shape=(B, N))
+        self.diameter = ti.field(f64, shape=(B, N))
+        self.mass = ti.field(f64, shape=(B, N))
+        self.inertia = ti.field(f64, shape=(B, N))
+        self.disp = ti.Vector.field(2, f64, shape=(B, N))     # since the last neighbour build
+        self.contacts = ti.field(i32, shape=(B, N))           # Z_i
+        self.sliding = ti.field(i32, shape=(B, N))            # sliding contacts of i
+        self.delta_z = ti.field(f64, shape=(B, N))            # 3 + zeta_i - Z_i (SPEC 6)
+        # Verlet lists and tangential history, one row per grain
+        self.nb = ti.field(i32, shape=(B, N, self.C))
+        self.nb_n = ti.field(i32, shape=(B, N))
+        self.xi = ti.field(f64, shape=(B, N, self.C))
+        self.nb_new = ti.field(i32, shape=(B, N, self.C))
+        self.xi_new = ti.field(f64, shape=(B, N, self.C))
+        # cell bins
+        self.cell_n = ti.field(i32, shape=(B, self.cells))
+        self.cell_p = ti.field(i32, shape=(B, self.cells, self.cell_cap))
+        # per-system parameters
+        self.shear_rate = ti.field(f64, shape=B)
+        self.force_target = ti.field(f64, shape=B)    # F = A P d
+        self.force_now = ti.field(f64, shape=B)       # after the onset ramp
+        self.ramp_strain = ti.field(f64, shape=B)     # 0: abrupt
+        self.baro_coef = ti.field(f64, shape=B)       # 1/(K T_b) [1/(P tau)], 0: off
+        self.baro_total = ti.field(i32, shape=B)      # 1: hold contact + kinetic stress
+        self.loco_time = ti.field(f64, shape=B)       # 0: off
+        self.mode = ti.field(i32, shape=B)
+        self.running = ti.field(i32, shape=B)
+        # per-system box and clocks
+        self.lx = ti.field(f64, shape=B)
+        self.ly = ti.field(f64, shape=B)
+        self.offset = ti.field(f64, shape=B)          # wrapped into [-lx/2, lx/2)
+        self.offset_total = ti.field(f64, shape=B)    # unwrapped: sum of gamma_dot L_y dt
+        self.scale = ti.Vector.field(2, f64, shape=B)  # box rescale of this step
+        self.strain = ti.field(f64, shape=B)
+        self.time = ti.field(f64, shape=B)
+        self.steps = ti.field(ti.i64, shape=B)
+        self.area_grains = ti.field(f64, shape=B)
+        self.total_mass = ti.field(f64, shape=B)
+        self.loco_v = ti.Vector.field(2, f64, shape=B)
+        self.loco_x = ti.Vector.field(2, f64, shape=B)
+        self.drift = ti.Vector.field(2, f64, shape=B)  # centre-of-mass excursion
+        # neighbour bookkeeping
+        self.need_rebuild = ti.field(i32, shape=B)
+        self.rebuilds = ti.field(ti.i64, shape=B)
+        self.build_offset = ti.field(f64, shape=B)
+        self.build_strain = ti.field(f64, shape=B)
+        self.build_lx = ti.field(f64, shape=B)
+        self.build_ly = ti.field(f64, shape=B)
+        self.ncx = ti.field(i32, shape=B)
+        self.ncy = ti.field(i32, shape=B)
+        self.flags = ti.field(i32, shape=B)
+        self.max_overlap = ti.field(f64, shape=(B, self.NB))  # largest delta/d per block
+        self.block_disp = ti.field(f64, shape=(B, self.NB))
+        # reductions
+        self.partial = ti.field(f64, shape=(B, self.NB, self.nraw))
+        self.inst = ti.field(f64, shape=(B, self.nq))
+        self.acc = ti.field(f64, shape=(B, self.nq))
+        self.acc_steps = ti.field(ti.i64, shape=B)
+        # observation scratch (orientation histograms, elastic energy)
+        self.hist_x = ti.field(i32, shape=(B, self.nbins))
+        self.hist_v = ti.field(i32, shape=(B, self.nbins))
+        self.obs_partial = ti.field(f64, shape=(B, self.NB, 2))
+        self._geo = taichi_funcs()
+        self.set_law(normal_stiffness, tangential_stiffness, friction, damping_ratio, lever_arm)
+        self.time_step[None] = self.dt
+
+    def set_law(self, normal_stiffness, tangential_stiffness, friction, damping_ratio,
+                lever_arm="contact_point"):
+        """Contact constants k_n, k_t, mu_p, damping ratio b (SPEC 3) and the torque lever arm:
+        "contact_point" (d_i/2 - delta/2: the arms of a pair add up to |r_ij|, so angular
+        momentum is conserved exactly) or "radius" (d_i/2, SPEC 3 literally)."""
+        arm = {"contact_point": 1.0, "radius": 0.0}[lever_arm]
+        values = (normal_stiffness, tangential_stiffness, friction, damping_ratio, arm)
+        for k, v in enumerate(values):
+            self.law_constants[k] = float(v)
+
+    # ------------------------------------------------------------------ host side
+    def load_state(self, b: int, state: dict):
+        """Copy one system's arrays (numpy) into the fields; see :meth:`state`."""
+        for name in ("x", "u", "theta", "omega", "diameter", "mass", "inertia"):
+            field = getattr(self, name)
+            arr = field.to_numpy()
+            arr[b] = state[name]
+            field.from_numpy(arr)
+
+    def set_box(self, b: int, lx: float, ly: float, offset: float = 0.0):
+        self.lx[b], self.ly[b], self.offset[b] = lx, ly, offset
+
+    def set_system(self, b: int, **kw):
+        """Per-system numbers: shear_rate, force_target, ramp_strain, baro_coef,
+        baro_total, loco_time, mode, running."""
+        for key, value in kw.items():
+            getattr(self, key)[b] = value
+
+    def array(self, name: str) -> np.ndarray:
+        return getattr(self, name).to_numpy()
+
+    def instant(self) -> np.ndarray:
+        return self.inst.to_numpy()
+
+    # ------------------------------------------------------------------ phases
+    @ti.func
+    def _phase_box(self):
+        """Phase 1 (per system, serial: B numbers)."""
+        ti.loop_config(serialize=True)
+        for b in range(self.B):
+            if self.running[b]:
+                dt = self.time_step[None]
+                rate = self.shear_rate[b]
+                # locostat (SPEC 4): exact exponential relaxation of v_cm and of the excursion
+                vcm = ti.Vector([self.inst[b, Q.velocity_cm_x], self.inst[b, Q.velocity_cm_y]])
+                self.drift[b] += dt * vcm
+                self.loco_v[b] = ti.Vector([0.0, 0.0])
+                self.loco_x[b] = ti.Vector([0.0, 0.0])
+                if self.loco_time[b] > 0.0:
+                    c = 1.0 - ti.exp(-dt / self.loco_time[b])
+                    self.loco_v[b] = c * vcm
+                    self.loco_x[b] = c * self.drift[b]
+                    self.drift[b] -= self.loco_x[b]
+                # barostat (SPEC 4): d ln L/dt = (s - P)/(K T_b), integrated exactly over dt
+                sx, sy = 1.0, 1.0
+                if self.baro_coef[b] > 0.0:
+                    if self.mode[b] == MODE_SHEAR:
+                        s = self.inst[b, Q.sigma_yy]
+                        if self.baro_total[b]:
+                            s += self.inst[b, Q.kinetic_yy]
+                        sy = ti.exp(self.baro_coef[b] * (s - self.pressure) * dt)
+                    else:
+                        s = 0.5 * (self.inst[b, Q.sigma_xx] + self.inst[b, Q.sigma_yy])
+                        if self.baro_total[b]:
+                            s += 0.5 * (self.inst[b, Q.kinetic_xx] + self.inst[b, Q.kinetic_yy])
+                        sx = ti.exp(self.baro_coef[b] * (s - self.pressure) * dt)
+                        sy = sx
+                self.scale[b] = ti.Vector([sx, sy])
+                self.lx[b] *= sx
+                self.ly[b] *= sy
+                self.offset[b] *= sx
+                if self.mode[b] == MODE_SHEAR:
+                    shift = rate * self.ly[b] * dt
+                    self.offset_total[b] += shift
+                    off = self.offset[b] + shift
+                    self.offset[b] = off - self.lx[b] * ti.floor(off / self.lx[b] + 0.5)
+                    self.strain[b] += rate * dt
+                    f = self.force_target[b]
+                    if self.ramp_strain[b] > 0.0:
+                        f *= ti.min(1.0, self.strain[b] / self.ramp_strain[b])
+                    self.force_now[b] = f
+                else:
+                    self.force_now[b] = 0.0
+                self.time[b] += dt
+                self.steps[b] += 1
+
+    @ti.func
+    def _phase_drift(self):
+        """Phase 2 (per block): half kick, drift, rescale, wrap (SPEC 4, 5)."""
+        for b, blk in ti.ndrange(self.B, self.NB):
+            if self.running[b]:
+                dt = self.time_step[None]
+                lx, ly, off = self.lx[b], self.ly[b], self.offset[b]
+                image_velocity = self.shear_rate[b] * ly
+                sc = self.scale[b]
+                dmax = 0.0
+                for i in range(blk * self.BS, ti.min((blk + 1) * self.BS, self.N)):
+                    u = self.u[b, i] - self.loco_v[b] + 0.5 * dt * self.force[b, i] / self.mass[b, i]
+                    w = self.omega[b, i] + 0.5 * dt * self.torque[b, i] / self.inertia[b, i]
+                    p = self.x[b, i] + dt * u - self.loco_x[b]
+                    q = ti.Vector([p[0] * sc[0], p[1] * sc[1]])
+                    # non-affine displacement since the last build (affine part: phase 3)
+                    na = u
+                    na[0] -= self.shear_rate[b] * self.x[b, i][1]
+                    d = self.disp[b, i] + dt * na
+                    self.disp[b, i] = d
+                    dmax = ti.max(dmax, d.norm_sqr())
+                    r, k = self._geo.wrap(q, lx, ly, off)
+                    u[0] -= k * image_velocity
+                    self.x[b, i] = r
+                    self.uh[b, i] = u
+                    self.up[b, i] = u + 0.5 * dt * self.force[b, i] / self.mass[b, i]
+                    self.omegah[b, i] = w
+                    self.theta[b, i] += dt * w
+                self.block_disp[b, blk] = dmax
+
+    @ti.func
+    def _phase_decide(self, force_rebuild: ti.template()):
+        """Phase 3 (per system, serial): skin criterion, grid shape, bin reset."""
+        ti.loop_config(serialize=True)
+        for b in range(self.B):
+            self.need_rebuild[b] = 0
+            if self.running[b]:
+                dmax = 0.0
+                for blk in range(self.NB):
+                    dmax = ti.max(dmax, self.block_disp[b, blk])
+                # A pair's separation changes by at most the two non-affine displacements
+                # plus the affine strain and box rescaling acting over the pair distance
+                # (bounded by twice the list reach).
+                reach2 = 2.0 * self.cell_width_min
+                moved = (
+                    2.0 * ti.sqrt(dmax)
+                    + reach2 * ti.abs(self.strain[b] - self.build_strain[b])
+                    + reach2 * ti.abs(ti.log(self.lx[b] / self.build_lx[b]))
+                    + reach2 * ti.abs(ti.log(self.ly[b] / self.build_ly[b]))
+                )
+                if ti.static(force_rebuild) or moved > self.skin:
+                    self.need_rebuild[b] = 1
+                    self.rebuilds[b] += 1
+                    self.build_offset[b] = self.offset_total[b]
+                    self.build_strain[b] = self.strain[b]
+                    self.build_lx[b] = self.lx[b]
+                    self.build_ly[b] = self.ly[b]
+                    nx = ti.cast(self.lx[b] / self.cell_width_min, ti.i32)
+                    ny = ti.cast(self.ly[b] / self.cell_width_min, ti.i32)
+                    self.ncx[b] = ti.max(1, ti.min(self.cap_x, nx))
+                    self.ncy[b] = ti.max(1, ti.min(self.cap_y, ny))
+                    for c in range(self.ncx[b] * self.ncy[b]):
+                        self.cell_n[b, c] = 0
+
+    @ti.func
+    def _cell_of(self, b, r):
+        cx = ti.cast(ti.floor((r[0] / self.lx[b] + 0.5) * self.ncx[b]), ti.i32)
+        cy = ti.cast(ti.floor((r[1] / self.ly[b] + 0.5) * self.ncy[b]), ti.i32)
+        cx = ti.min(ti.max(cx, 0), self.ncx[b] - 1)
+        cy = ti.min(ti.max(cy, 0), self.ncy[b] - 1)
+        return cx, cy
+
+    @ti.func
+    def _phase_bin(self):
+        """Phase 4 (per grain): cell bins (slot order is irrelevant: lists get sorted)."""
+        for b, i in ti.ndrange(self.B, self.N):
+            if self.need_rebuild[b]:
+                cx, cy = self._cell_of(b, self.x[b, i])
+                c = cy * self.ncx[b] + cx
+                slot = ti.atomic_add(self.cell_n[b, c], 1)
+                if slot < self.cell_cap:
+                    self.cell_p[b, c, slot] = i
+                else:
+                    ti.atomic_or(self.flags[b], FLAG_CELL_OVERFLOW)
+                self.disp[b, i] = ti.Vector([0.0, 0.0])
+
+    @ti.func
+    def _consider(self, b, i, j):
+        """Insert j into i's new list if within (d_i + d_j)/2 + skin, keeping it sorted."""
+        if j != i:
+            dr, _ = self._geo.displacement(self.x[b, i], self.x[b, j], self.lx[b], self.ly[b], self.offset[b])
+            reach = 0.5 * (self.diameter[b, i] + self.diameter[b, j]) + self.skin
+            if dr.norm_sqr() < reach * reach:
+                n = self.nb_n[b, i]
+                if n < self.C:
+                    pos = n
+                    while pos > 0 and self.nb_new[b, i, pos - 1] > j:
+                        self.nb_new[b, i, pos] = self.nb_new[b, i, pos - 1]
+                        pos -= 1
+                    self.nb_new[b, i, pos] = j
+                    self.nb_n[b, i] = n + 1
+                else:
+                    ti.atomic_or(self.flags[b], FLAG_NEIGHBOUR_OVERFLOW)
+
+    @ti.func
+    def _phase_lists(self):
+        """Phase 5 (per grain): Verlet list from the cells, history carried over."""
+        for b, i in ti.ndrange(self.B, self.N):
+            if self.need_rebuild[b]:
+                old_n = self.nb_n[b, i]
+                self.nb_n[b, i] = 0
+                ncx, ncy = self.ncx[b], self.ncy[b]
+                lx, off = self.lx[b], self.offset[b]
+                if ncx < 3 or ncy < 3:
+                    # small cell: every cell once (the minimum image picks the image)
+                    for c in range(ncx * ncy):
+                        for s in range(ti.min(self.cell_n[b, c], self.cell_cap)):
+                            self._consider(b, i, self.cell_p[b, c, s])
+                else:
+                    ri = self.x[b, i]
+                    cwx = lx / ncx
+                    _, cy = self._cell_of(b, ri)
+                    reach = self.cell_width_min
+                    for dy in ti.static(range(-1, 2)):
+                        row = cy + dy
+                        xq = ri[0]
+                        if row < 0:  # partners at the top, seen through the image below
+                            row += ncy
+                            xq += off
+                        elif row >= ncy:  # partners at the bottom, seen through the image above
+                            row -= ncy
+                            xq -= off
+                        c_lo = ti.cast(ti.floor((xq - reach + 0.5 * lx) / cwx), ti.i32)
+                        c_hi = ti.cast(ti.floor((xq + reach + 0.5 * lx) / cwx), ti.i32)
+                        for cc in range(c_lo, c_hi + 1):
+                            col = cc % ncx
+                            if col < 0:
+                                col += ncx
+                            c = row * ncx + col
+                            for s in range(ti.min(self.cell_n[b, c], self.cell_cap)):
+                                self._consider(b, i, self.cell_p[b, c, s])
+                # carry the tangential history of pairs that stay listed (SPEC 3)
+                for k in range(self.nb_n[b, i]):
+                    j = self.nb_new[b, i, k]
+                    h = 0.0
+                    for m in range(old_n):
+                        if self.nb[b, i, m] == j:
+                            h = self.xi[b, i, m]
+                    self.xi_new[b, i, k] = h
+                for k in range(self.nb_n[b, i]):
+                    self.nb[b, i, k] = self.nb_new[b, i, k]
+                    self.xi[b, i, k] = self.xi_new[b, i, k]
+
+    @ti.func
+    def _law(self):
+        return ContactLaw(normal_stiffness=self.law_constants[0],
+                          tangential_stiffness=self.law_constants[1],
+                          friction=self.law_constants[2], damping_ratio=self.law_constants[3])
+
+    @ti.func
+    def _phase_forces(self, advance: ti.template()):
+        """Phase 6 (per block): forces from both sides, second half kick, partial sums.
+
+        ``advance``: a real step (history grows by v_t dt, velocities are kicked);
+        otherwise forces are only re-evaluated at the present state.
+        """
+        for b, blk in ti.ndrange(self.B, self.NB):
+            if self.running[b]:
+                dt = self.time_step[None]
+                lx, ly, off = self.lx[b], self.ly[b], self.offset[b]
+                rate = self.shear_rate[b]
+                image_velocity = rate * ly
+                fa = self.force_now[b]
+                law = self._law()
+                acc = ti.Vector.zero(ti.f64, NRAW)
+                ovl = 0.0
+                for i in range(blk * self.BS, ti.min((blk + 1) * self.BS, self.N)):
+                    ri = self.x[b, i]
+                    ui = self.uh[b, i]
+                    pi = self.up[b, i]
+                    wi = self.omegah[b, i]
+                    if ti.static(not advance):
+                        ui = self.u[b, i]
+                        pi = self.u[b, i]
+                        wi = self.omega[b, i]
+                    radius_i = 0.5 * self.diameter[b, i]
+                    mi = self.mass[b, i]
+                    f = ti.Vector([0.0, 0.0])
+                    tq = 0.0
+                    s = ti.Vector([0.0, 0.0, 0.0, 0.0])
+                    z = 0
+                    sl = 0
+                    for k in range(self.nb_n[b, i]):
+                        j = self.nb[b, i, k]
+                        dr, kimg = self._geo.displacement(ri, self.x[b, j], lx, ly, off)
+                        radius_j = 0.5 * self.diameter[b, j]
+                        dist2 = dr.norm_sqr()
+                        touch = radius_i + radius_j
+                        xi = self.xi[b, i, k]
+                        if dist2 < touch * touch and dist2 > 0.0:
+                            dist = ti.sqrt(dist2)
+                            n = dr / dist
+                            t = ti.Vector([-n[1], n[0]])
+                            uj = self.uh[b, j]
+                            pj = self.up[b, j]
+                            wj = self.omegah[b, j]
+                            if ti.static(not advance):
+                                uj = self.u[b, j]
+                                pj = self.u[b, j]
+                                wj = self.omega[b, j]
+                            # tangential increment: half-step velocities (midpoint rule);
+                            # normal damping: predicted full-step velocities (VV predictor)
+                            du = ui - uj
+                            du[0] -= kimg * image_velocity
+                            dp = pi - pj
+                            dp[0] -= kimg * image_velocity
+                            # lever arms to the contact point (see set_law)
+                            half = 0.5 * (touch - dist) * self.law_constants[4]
+                            arm_i = radius_i - half
+                            arm_j = radius_j - half
+                            vt = du.dot(t) - (wi * arm_i + wj * arm_j)
+                            mj = self.mass[b, j]
+                            m_eff = mi * mj / (mi + mj)
+                            step_dt = 0.0
+                            if ti.static(advance):
+                                step_dt = dt
+                            fn, ft, xi, sliding = evaluate(
+                                law, touch - dist, dp.dot(n), vt, m_eff, xi, step_dt
+                            )
+                            fij = fn * n + ft * t
+                            f += fij
+                            tq -= arm_i * ft
+                            s += ti.Vector([fij[0] * dr[0], fij[0] * dr[1], fij[1] * dr[0], fij[1] * dr[1]])
+                            z += 1
+                            sl += sliding
+                            ovl = ti.max(ovl, (touch - dist) / touch)
+                        else:
+                            xi = 0.0
+                        if ti.static(advance):
+                            self.xi[b, i, k] = xi
+                    th = self.theta[b, i]
+                    f += fa * ti.Vector([ti.cos(th), ti.sin(th)])
+                    self.force[b, i] = f
+                    self.torque[b, i] = tq
+                    if ti.static(advance):
+                        self.u[b, i] = ui + 0.5 * dt * f / mi
+                        self.omega[b, i] = wi + 0.5 * dt * tq / self.inertia[b, i]
+                    self.contacts[b, i] = z
+                    self.sliding[b, i] = sl
+                    zeta = 0.0
+                    if z > 0:
+                        zeta = sl / z
+                    self.delta_z[b, i] = 3.0 + zeta - z
+                    # non-affine-frame velocity w = u - gamma_dot y x (v_cm removed in phase 7)
+                    w = self.u[b, i]
+                    w[0] -= rate * ri[1]
+                    acc += ti.Vector([
+                        s[0], s[1], s[2], s[3], ti.cast(z, ti.f64), ti.cast(sl, ti.f64), mi * w[0], mi * w[1],
+                        mi * w[0] * w[0], mi * w[0] * w[1], mi * w[1] * w[1],
+                        self.inertia[b, i] * self.omega[b, i] ** 2,
+                    ])
+                for q in ti.static(range(NRAW)):
+                    self.partial[b, blk, q] = acc[q]
+                self.max_overlap[b, blk] = ovl
+
+    @ti.func
+    def _phase_totals(self):
+        """Phase 7 (per system, serial): fixed-order totals -> instantaneous observables."""
+        ti.loop_config(serialize=True)
+        for b in range(self.B):
+            if self.running[b]:
+                raw = ti.Vector.zero(ti.f64, NRAW)
+                for blk in range(self.NB):
+                    for q in ti.static(range(NRAW)):
+                        raw[q] += self.partial[b, blk, q]
+                area = self.lx[b] * self.ly[b]
+                mtot = self.total_mass[b]
+                vx, vy = raw[R.p_x] / mtot, raw[R.p_y] / mtot
+                # contact stress s_ab = (1/2S) sum_i sum_j f_ij^a r_ij^b (SPEC 6)
+                self.inst[b, Q.sigma_xx] = raw[R.s_xx] / (2 * area)
+                self.inst[b, Q.sigma_xy] = raw[R.s_xy] / (2 * area)
+                self.inst[b, Q.sigma_yx] = raw[R.s_yx] / (2 * area)
+                self.inst[b, Q.sigma_yy] = raw[R.s_yy] / (2 * area)
+                # kinetic stress (1/S) sum_i m v^a v^b with the non-affine v (SPEC 6)
+                self.inst[b, Q.kinetic_xx] = (raw[R.k_xx] - mtot * vx * vx) / area
+                self.inst[b, Q.kinetic_xy] = (raw[R.k_xy] - mtot * vx * vy) / area
+                self.inst[b, Q.kinetic_yy] = (raw[R.k_yy] - mtot * vy * vy) / area
+                self.inst[b, Q.coordination] = raw[R.contacts] / self.N
+                self.inst[b, Q.sliding_per_grain] = raw[R.sliding] / self.N
+                self.inst[b, Q.velocity_cm_x] = vx
+                self.inst[b, Q.velocity_cm_y] = vy
+                self.inst[b, Q.kinetic_energy] = 0.5 * (
+                    raw[R.k_xx] + raw[R.k_yy] - mtot * (vx * vx + vy * vy)
+                )
+                self.inst[b, Q.rotational_energy] = 0.5 * raw[R.k_rot]
+                self.inst[b, Q.area_fraction] = self.area_grains[b] / area
+                self.inst[b, Q.box_lx] = self.lx[b]
+                self.inst[b, Q.box_ly] = self.ly[b]
+                for q in ti.static(range(NQ)):
+                    self.acc[b, q] += self.inst[b, q]
+                self.acc_steps[b] += 1
+
+    # ------------------------------------------------------------------ kernels
+    @ti.kernel
+    def step(self):
+        """One velocity-Verlet step of every running system (phases 1-7)."""
+        self._phase_box()
+        self._phase_drift()
+        self._phase_decide(False)
+        self._phase_bin()
+        self._phase_lists()
+        self._phase_forces(True)
+        self._phase_totals()
+
+    @ti.kernel
+    def refresh(self):
+        """Rebuild the lists and re-evaluate forces at the present state (no motion)."""
+        self._phase_decide(True)
+        self._phase_bin()
+        self._phase_lists()
+        self._phase_forces(False)
+        self._phase_totals()
+
+    @ti.kernel
+    def reset_accumulators(self):
+        for b, q in ti.ndrange(self.B, self.nq):
+            self.acc[b, q] = 0.0
+        for b in range(self.B):
+            self.acc_steps[b] = 0
+
+    @ti.kernel
+    def observe(self):
+        """Orientation histograms (e vs x, e vs v) and elastic energy halves (SPEC 6)."""
+        bins = self.nbins
+        for b, k in ti.ndrange(self.B, bins):
+            self.hist_x[b, k] = 0
+            self.hist_v[b, k] = 0
+        for b, blk in ti.ndrange(self.B, self.NB):
+            energy = 0.0
+            lx, ly, off = self.lx[b], self.ly[b], self.offset[b]
+            rate = self.shear_rate[b]
+            vcm = ti.Vector([self.inst[b, Q.velocity_cm_x], self.inst[b, Q.velocity_cm_y]])
+            two_pi = 2.0 * math.pi
+            for i in range(blk * self.BS, ti.min((blk + 1) * self.BS, self.N)):
+                th = self.theta[b, i]
+                a = th - two_pi * ti.floor(th / two_pi)
+                kx = ti.min(ti.cast(a / two_pi * bins, ti.i32), bins - 1)
+                ti.atomic_add(self.hist_x[b, kx], 1)
+                v = self.u[b, i] - vcm
+                v[0] -= rate * self.x[b, i][1]
+                if v.norm_sqr() > 0.0:
+                    e = ti.Vector([ti.cos(th), ti.sin(th)])
+                    ang = ti.atan2(e[0] * v[1] - e[1] * v[0], e.dot(v))  # angle from e to v
+                    kv = ti.min(ti.cast((ang + math.pi) / two_pi * bins, ti.i32), bins - 1)
+                    ti.atomic_add(self.hist_v[b, kv], 1)
+                # elastic energy, half of each contact from each side
+                for k in range(self.nb_n[b, i]):
+                    j = self.nb[b, i, k]
+                    dr, _ = self._geo.displacement(self.x[b, i], self.x[b, j], lx, ly, off)
+                    ov = 0.5 * (self.diameter[b, i] + self.diameter[b, j]) - dr.norm()
+                    if ov > 0.0:
+                        energy += 0.25 * self.law_constants[0] * ov * ov
+                        energy += 0.25 * self.law_constants[1] * self.xi[b, i, k] ** 2
+            self.obs_partial[b, blk, 0] = energy
+
+    @ti.kernel
+    def compute_totals(self):
+        self._phase_totals()
+
+    @ti.kernel
+    def init_system_sums(self):
+        for b in range(self.B):
+            a = 0.0
+            m = 0.0
+            for i in range(self.N):
+                a += 0.25 * math.pi * self.diameter[b, i] ** 2
+                m += self.mass[b, i]
+            self.area_grains[b] = a
+            self.total_mass[b] = m
+
+    @ti.kernel
+    def add_affine_profile(self, b: ti.i32, rate: ti.f64):
+        """u_x += gamma_dot y (SPEC 4: shear starts from the affine profile)."""
+        for i in range(self.N):
+            self.u[b, i][0] += rate * self.x[b, i][1]
+
+    @ti.kernel
+    def start_clock(self, b: ti.i32):
+        self.strain[b] = 0.0
+        self.time[b] = 0.0
+        self.offset_total[b] = 0.0
+        self.offset[b] = 0.0
+        self.build_offset[b] = 0.0
+        self.build_strain[b] = 0.0
+        self.drift[b] = ti.Vector([0.0, 0.0])
+
+    def elastic_energy(self) -> np.ndarray:
+        return self.obs_partial.to_numpy()[:, :, 0].sum(axis=1)
+
+    def max_overlap_fraction(self) -> np.ndarray:
+        return self.max_overlap.to_numpy().max(axis=1)

@@ -1,0 +1,94 @@
+"""Box geometry: minimum-image displacement and wrapping under Lees-Edwards (SPEC section 4).
+
+One small module that everything asks for "displacement between two points"
+and "move a point" (STYLE, after jax-md ``space.py``).  The box is passed in as
+``(lx, ly, offset)`` plus, for velocities, the image velocity ``shear_rate*ly``;
+the periodic image above is displaced by ``(offset, ly)`` and moves at
+``(shear_rate*ly, 0)``.
+
+Each function exists twice: a numpy twin (used by io, render, analysis and the
+tests) and a ``ti.func`` used inside kernels (``taichi_funcs()``), written to
+give bit-identical answers from both sides of a pair.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+
+def image_index(dy, ly):
+    """Which periodic row the partner's nearest image lies in (``round(dy/ly)``)."""
+    return np.round(np.asarray(dy) / ly)
+
+
+def displacement(ri, rj, lx, ly, offset):
+    """Minimum-image ``r_i - r_j`` in the sheared cell; returns (dr, k) with k the row index."""
+    ri = np.asarray(ri, dtype=float)
+    rj = np.asarray(rj, dtype=float)
+    dx = ri[..., 0] - rj[..., 0]
+    dy = ri[..., 1] - rj[..., 1]
+    k = image_index(dy, ly)
+    dy = dy - k * ly
+    dx = dx - k * offset
+    dx = dx - lx * np.round(dx / lx)
+    return np.stack([dx, dy], axis=-1), k
+
+
+def relative_velocity(ui, uj, k, image_velocity):
+    """``u_i - u_j`` where j's image in row k moves at ``u_j + k*image_velocity*x_hat``."""
+    du = np.asarray(ui, dtype=float) - np.asarray(uj, dtype=float)
+    du = du.copy()
+    du[..., 0] -= np.asarray(k) * image_velocity
+    return du
+
+
+def wrap(r, u, lx, ly, offset, image_velocity):
+    """Move points back into the cell; crossing the top/bottom shifts x and jumps u_x.
+
+    Returns new (r, u) arrays.  ``u`` may be None.
+    """
+    r = np.array(r, dtype=float, copy=True)
+    k = np.floor((r[..., 1] + 0.5 * ly) / ly)
+    r[..., 1] -= k * ly
+    r[..., 0] -= k * offset
+    r[..., 0] -= lx * np.floor((r[..., 0] + 0.5 * lx) / lx)
+    if u is not None:
+        u = np.array(u, dtype=float, copy=True)
+        u[..., 0] -= k * image_velocity
+    return r, u
+
+
+_TI_FUNCS: dict = {}
+
+
+def taichi_funcs():
+    """The kernel-side twins, built on first use (so this module imports without Taichi).
+
+    Returns a namespace with ``displacement(ri, rj, lx, ly, offset) -> (dr, k)`` and
+    ``wrap(r, lx, ly, offset) -> (r, k)`` as ``ti.func``.
+    """
+    if not _TI_FUNCS:
+        import types
+
+        import taichi as ti
+
+        @ti.func
+        def ti_displacement(ri, rj, lx, ly, offset):
+            dx = ri[0] - rj[0]
+            dy = ri[1] - rj[1]
+            k = ti.round(dy / ly)
+            dy -= k * ly
+            dx -= k * offset
+            dx -= lx * ti.round(dx / lx)
+            return ti.Vector([dx, dy]), k
+
+        @ti.func
+        def ti_wrap(r, lx, ly, offset):
+            k = ti.floor((r[1] + 0.5 * ly) / ly)
+            y = r[1] - k * ly
+            x = r[0] - k * offset
+            x -= lx * ti.floor((x + 0.5 * lx) / lx)
+            return ti.Vector([x, y]), k
+
+        _TI_FUNCS["ns"] = types.SimpleNamespace(displacement=ti_displacement, wrap=ti_wrap)
+    return _TI_FUNCS["ns"]

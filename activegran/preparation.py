@@ -1,0 +1,96 @@
+"""Initial state: polydisperse disks placed at random without overlap (SPEC 2, 4b).
+
+Plain numpy.  Placement is random sequential addition in a square periodic cell
+at ``preparation.area_fraction``; above ``RSA_LIMIT`` grains (where a Python loop
+gets slow) the disks sit on a randomly jittered square lattice with randomly
+assigned diameters instead, which the isotropic compression then disorders.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+RSA_LIMIT = 20_000
+
+
+def draw_diameters(rng, n, d_min, d_max):
+    """Diameters uniform in [d_min, d_max] (SPEC 2)."""
+    return rng.uniform(d_min, d_max, size=n)
+
+
+def _rsa(rng, diam, lx, ly, max_tries=2000):
+    n = len(diam)
+    cell = float(diam.max())
+    ncx, ncy = max(1, int(lx / cell)), max(1, int(ly / cell))
+    grid: dict = {}
+    pos = np.empty((n, 2))
+    order = np.argsort(-diam)  # large disks first: fewer rejections
+    for idx in order:
+        for _ in range(max_tries):
+            p = rng.uniform([-lx / 2, -ly / 2], [lx / 2, ly / 2])
+            cx = int((p[0] / lx + 0.5) * ncx) % ncx
+            cy = int((p[1] / ly + 0.5) * ncy) % ncy
+            ok = True
+            for gx in (cx - 1, cx, cx + 1):
+                for gy in (cy - 1, cy, cy + 1):
+                    for j in grid.get((gx % ncx, gy % ncy), ()):
+                        d = p - pos[j]
+                        d[0] -= lx * round(d[0] / lx)
+                        d[1] -= ly * round(d[1] / ly)
+                        if d @ d < (0.5 * (diam[idx] + diam[j])) ** 2:
+                            ok = False
+                            break
+                    if not ok:
+                        break
+                if not ok:
+                    break
+            if ok:
+                pos[idx] = p
+                grid.setdefault((cx, cy), []).append(idx)
+                break
+        else:
+            raise RuntimeError(
+                f"could not place grain {idx} without overlap: lower preparation.area_fraction"
+            )
+    return pos
+
+
+def _lattice(rng, diam, lx, ly):
+    n = len(diam)
+    nx = math.ceil(math.sqrt(n * lx / ly))
+    ny = math.ceil(n / nx)
+    ax, ay = lx / nx, ly / ny
+    sites = np.array([((i + 0.5) * ax - lx / 2, (j + 0.5) * ay - ly / 2)
+                      for j in range(ny) for i in range(nx)])[:n]
+    sites = sites[rng.permutation(len(sites))]
+    room = 0.5 * (min(ax, ay) - diam.max())
+    if room < 0:
+        raise RuntimeError("lattice too dense for these diameters: lower preparation.area_fraction")
+    return sites + rng.uniform(-room, room, size=(n, 2))
+
+
+def initial_state(cfg, seed: int | None = None) -> dict:
+    """Arrays of one system at rest: x, u, theta, omega, diameter, mass, inertia, box."""
+    s = cfg.system
+    rng = np.random.default_rng(s.seed if seed is None else seed)
+    diam = draw_diameters(rng, s.particles, s.diameter_min, s.diameter_max)
+    area = float(np.sum(np.pi * diam**2 / 4))
+    side = math.sqrt(area / cfg.preparation.area_fraction)
+    if s.particles <= RSA_LIMIT:
+        pos = _rsa(rng, diam, side, side)
+    else:
+        pos = _lattice(rng, diam, side, side)
+    theta = rng.uniform(0.0, 2 * np.pi, size=s.particles)  # SPEC 2: uniform orientations
+    mass = s.density * np.pi * diam**2 / 4                  # m_i = rho pi d_i^2 / 4
+    return dict(
+        x=pos,
+        u=np.zeros((s.particles, 2)),
+        theta=theta,
+        omega=np.zeros(s.particles),
+        diameter=diam,
+        mass=mass,
+        inertia=mass * diam**2 / 8,                          # solid disk M_i = m_i d_i^2 / 8
+        box=(side, side),
+    )

@@ -1,0 +1,491 @@
+"""The simulation loop: configs in, run files and steady-state summaries out.
+
+``Simulation(config)`` or ``Simulation([cfg_a, cfg_b, ...])`` advances B systems
+in the same kernel launches (they may differ only in ``PER_SYSTEM_KEYS``).
+``run()`` does, in order:
+
+1. preparation (SPEC 4b): the random gas is compressed isotropically to ``P``
+   for ``preparation.duration`` time units (no shear, no activity);
+2. onset: the affine profile ``u_x = gamma_dot y`` is added, the clocks start,
+   the barostat switches to ``L_y`` only and the activity turns on;
+3. shear: ``Engine.step`` until every system has reached ``run.strain``; a
+   system that is done stops (its fields freeze) while the others go on.
+   Observables are averaged over every step between samples
+   (``run.observable_interval``), frames are saved every ``run.frame_interval``
+   and the kymograph line every ``run.kymograph_interval`` (all in strain);
+4. summary (SPEC 6): samples after ``run.transient_strain`` are averaged, with
+   block-average errors over ``run.error_blocks`` blocks.
+"""
+
+from __future__ import annotations
+
+import math
+import time as _time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from . import backend, stats, units
+from .config import PER_SYSTEM_KEYS, Config, to_dict
+from .frame import Box, Frame
+from .preparation import initial_state
+
+DZ_BINS = np.linspace(-3.0, 3.0, 25)   # per-grain delta_Z histogram (SPEC 6)
+DZ_NEAR_TWO = 0.25                      # |delta_Z_i - 2| below this counts as "near 2"
+
+SUMMARY_KEYS = (
+    "inertial_number", "activity", "mu", "phi", "coordination", "sliding_fraction",
+    "delta_z", "delta_sigma", "angle_fx", "angle_fv", "amp_fx", "amp_fv", "frac_dz2",
+    "sigma_yy", "kinetic_yy", "mu_kinetic", "strain_averaged",
+)
+
+
+class SimulationError(RuntimeError):
+    """The dynamics went wrong (one-line message naming step, system and cause)."""
+
+
+def _flat(cfg: Config) -> dict:
+    return {f"{s}.{k}": v for s, body in to_dict(cfg).items() for k, v in body.items()}
+
+
+def check_batch(configs) -> None:
+    """Systems advanced together may differ only in the per-system keys."""
+    base = _flat(configs[0])
+    for n, cfg in enumerate(configs[1:], start=1):
+        for key, value in _flat(cfg).items():
+            if key not in PER_SYSTEM_KEYS and value != base[key]:
+                raise ValueError(
+                    f"system {n} differs from system 0 in {key} ({value!r} vs {base[key]!r}): "
+                    f"only {', '.join(PER_SYSTEM_KEYS)} may differ within one batch"
+                )
+
+
+@dataclass
+class _Track:
+    """Per-system bookkeeping on the host."""
+
+    total_steps: int
+    obs_every: int
+    frame_every: int
+    kymo_every: int
+    samples: list = field(default_factory=list)
+    hist_x: list = field(default_factory=list)
+    hist_v: list = field(default_factory=list)
+    dz_hist: list = field(default_factory=list)
+    last_acc: np.ndarray | None = None
+    last_acc_steps: int = 0
+    done: bool = False
+
+
+class Simulation:
+    """B independent systems (``len(configs)``) in one set of Taichi fields."""
+
+    def __init__(self, config: Config | list[Config], threads: int | None = None):
+        configs = [config] if isinstance(config, Config) else list(config)
+        if not configs:
+            raise ValueError("Simulation needs at least one config")
+        check_batch(configs)
+        self.configs = configs
+        cfg = configs[0]
+        backend.init(arch=cfg.engine.arch, threads=threads or cfg.engine.threads or None)
+        from .engine import MODE_COMPRESS, Engine
+
+        self.derived = [units.derive(c) for c in configs]
+        self.states = [initial_state(c) for c in configs]
+        max_box = (
+            max(s["box"][0] for s in self.states),
+            max(s["box"][1] for s in self.states),
+        )
+        d0 = self.derived[0]
+        self.dt = d0.time_step
+        self.engine = Engine(
+            len(configs),
+            cfg.system.particles,
+            time_step=d0.time_step,
+            normal_stiffness=cfg.contact.stiffness,
+            tangential_stiffness=d0.tangential_stiffness,
+            friction=cfg.contact.friction,
+            damping_ratio=d0.damping_ratio,
+            pressure=cfg.flow.pressure,
+            skin=cfg.engine.skin,
+            max_diameter=cfg.system.diameter_max,
+            min_diameter=cfg.system.diameter_min,
+            max_box=max_box,
+            neighbour_capacity=cfg.engine.neighbour_capacity,
+            histogram_bins=cfg.engine.histogram_bins,
+            lever_arm=cfg.contact.lever_arm,
+        )
+        e = self.engine
+        for b, st in enumerate(self.states):
+            e.set_box(b, *st["box"])
+            p = cfg.preparation
+            e.set_system(
+                b, mode=MODE_COMPRESS, running=1, shear_rate=0.0, force_target=0.0,
+                baro_coef=1.0 / (p.modulus * p.relaxation_time) / cfg.flow.pressure,
+                baro_total=int(cfg.barostat.stress == "total"), loco_time=0.0, ramp_strain=0.0,
+            )
+        self._load_all()
+        e.init_system_sums()
+        e.refresh()
+        self.prepared = False
+        self.started = False
+        self.step_count = 0
+        self.tracks: list[_Track] = []
+
+    def _load_all(self):
+        e = self.engine
+        for name in ("x", "u", "theta", "omega", "diameter", "mass", "inertia"):
+            arr = np.stack([st[name] for st in self.states])
+            getattr(e, name).from_numpy(arr)
+
+    @property
+    def systems(self) -> int:
+        return len(self.configs)
+
+    # ------------------------------------------------------------------ phases
+    def prepare(self, progress: bool = False) -> dict:
+        """Compress the gas isotropically to P (SPEC 4b); returns phi, Z, p per system."""
+        duration = self.configs[0].preparation.duration
+        steps = int(math.ceil(duration / self.dt))
+        bar = _bar(progress, steps, "compress")
+        chunk = 256
+        done = 0
+        while done < steps:
+            n = min(chunk, steps - done)
+            for _ in range(n):
+                self.engine.step()
+            done += n
+            if bar is not None:
+                bar.update(n)
+        if bar is not None:
+            bar.close()
+        self._check_health(stage="preparation")
+        inst = self.engine.instant()
+        from .engine import INSTANT
+
+        q = {k: i for i, k in enumerate(INSTANT)}
+        self.preparation_result = dict(
+            area_fraction=inst[:, q["area_fraction"]].copy(),
+            coordination=inst[:, q["coordination"]].copy(),
+            pressure=0.5 * (inst[:, q["sigma_xx"]] + inst[:, q["sigma_yy"]]),
+            kinetic_energy=inst[:, q["kinetic_energy"]].copy(),
+        )
+        self.prepared = True
+        return self.preparation_result
+
+    def start_shear(self):
+        """Onset (SPEC 4, 4b): affine profile, clocks at zero, barostat on L_y, activity on."""
+        from .engine import MODE_SHEAR
+
+        e = self.engine
+        for b, (cfg, d) in enumerate(zip(self.configs, self.derived)):
+            e.add_affine_profile(b, d.shear_rate)
+            e.start_clock(b)
+            coef = 0.0
+            if cfg.barostat.enabled:
+                coef = 1.0 / (cfg.barostat.modulus * cfg.flow.pressure * d.barostat_time)
+            ramp = cfg.flow.activity_ramp_strain if cfg.flow.activity_onset == "ramp" else 0.0
+            e.set_system(
+                b, mode=MODE_SHEAR, shear_rate=d.shear_rate, force_target=d.active_force,
+                force_now=0.0 if ramp else d.active_force, ramp_strain=ramp, baro_coef=coef,
+                loco_time=d.locostat_time if cfg.locostat.enabled else 0.0,
+            )
+        e.refresh()
+        e.reset_accumulators()
+        self.started = True
+        self.step_count = 0
+        self._observed_at = None
+
+    def set_flow(self, system: int, inertial_number: float | None = None,
+                 activity: float | None = None):
+        """Change I and/or A of a running system (live demo); keeps the barostat consistent."""
+        cfg = self.configs[system]
+        changes = {}
+        if inertial_number is not None:
+            changes["flow.inertial_number"] = float(inertial_number)
+        if activity is not None:
+            changes["flow.activity"] = float(activity)
+        cfg = cfg.replace(**changes)
+        self.configs[system] = cfg
+        d = units.derive(cfg)
+        self.derived[system] = d
+        coef = 0.0
+        if cfg.barostat.enabled:
+            coef = 1.0 / (cfg.barostat.modulus * cfg.flow.pressure * d.barostat_time)
+        self.engine.set_system(system, shear_rate=d.shear_rate, force_target=d.active_force,
+                               baro_coef=coef)
+
+    # ------------------------------------------------------------------ running
+    def _make_tracks(self, strain):
+        tracks = []
+        for cfg, d in zip(self.configs, self.derived):
+            per_strain = 1.0 / (d.shear_rate * self.dt)  # steps per unit strain
+            r = cfg.run
+            tracks.append(_Track(
+                total_steps=int(math.ceil((strain or r.strain) * per_strain)),
+                obs_every=max(1, round(r.observable_interval * per_strain)),
+                frame_every=max(1, round(r.frame_interval * per_strain)),
+                kymo_every=max(1, round(r.kymograph_interval * per_strain)),
+            ))
+        return tracks
+
+    def run(self, strain: float | None = None, outputs=None, progress: bool = False,
+            callback=None) -> list[dict]:
+        """Prepare (if needed), shear to ``strain`` (default ``run.strain``) and summarise.
+
+        outputs: one path per system (or None): H5MD run files.
+        callback(sim, step): called after every sample step (live views, tests).
+        Returns one summary dict per system (keys: ``SUMMARY_KEYS`` and ``*_err``).
+        """
+        from .io import RunWriter
+
+        if outputs is not None and len(outputs) != self.systems:
+            raise ValueError(f"{len(outputs)} output paths for {self.systems} systems")
+        if not self.prepared:
+            self.prepare(progress=progress)
+        if not self.started:
+            self.start_shear()
+        self.tracks = self._make_tracks(strain)
+        writers = [None] * self.systems
+        if outputs is not None:
+            for b, path in enumerate(outputs):
+                if path is None:
+                    continue
+                cfg = self.configs[b]
+                writers[b] = RunWriter(
+                    path, cfg.to_toml(), cfg.system.seed, self.states[b]["diameter"],
+                    self.states[b]["mass"],
+                    attrs=dict(time_step=self.dt, shear_rate=self.derived[b].shear_rate,
+                               preparation_area_fraction=float(self.preparation_result["area_fraction"][b]),
+                               preparation_coordination=float(self.preparation_result["coordination"][b])),
+                )
+        self.writers = writers
+        try:
+            self._loop(progress, callback)
+            summaries = [self.summary(b) for b in range(self.systems)]
+            for b, w in enumerate(writers):
+                if w is not None:
+                    w.write_summary(summaries[b])
+        except BaseException:
+            for w in writers:
+                if w is not None:
+                    w.set_status("failed")
+            raise
+        finally:
+            for w in writers:
+                if w is not None:
+                    w.close()
+        return summaries
+
+    def _loop(self, progress, callback):
+        e = self.engine
+        tracks = self.tracks
+        longest = max(t.total_steps for t in tracks)
+        bar = _bar(progress, longest, "shear")
+        t0 = _time.perf_counter()
+        last_bar = t0
+        last_count = 0
+        for b in range(self.systems):
+            self._sample(b, record=False)
+            self._save_frame(b)
+        n = 0
+        while n < longest:
+            nxt = longest
+            for t in tracks:
+                if not t.done:
+                    for every in (t.obs_every, t.frame_every, t.kymo_every):
+                        nxt = min(nxt, (n // every + 1) * every)
+                    nxt = min(nxt, t.total_steps)
+            for _ in range(nxt - n):
+                e.step()
+            n = nxt
+            self.step_count = n
+            for b, t in enumerate(tracks):
+                if t.done:
+                    continue
+                if n % t.obs_every == 0 or n == t.total_steps:
+                    self._sample(b)
+                if n % t.frame_every == 0 or n == t.total_steps:
+                    self._save_frame(b)
+                if n % t.kymo_every == 0:
+                    self._save_kymograph(b)
+                if n >= t.total_steps:
+                    t.done = True
+                    e.set_system(b, running=0)
+            self._check_health(stage="shear")
+            if callback is not None:
+                callback(self, n)
+            now = _time.perf_counter()
+            if bar is not None and (now - last_bar > 0.5 or n == longest):
+                bar.update(n - last_count)
+                last_count = n
+                s0 = tracks[0].samples[-1] if tracks[0].samples else None
+                if s0 is not None:
+                    bar.set_postfix(strain=f"{s0['strain']:.2f}", mu=f"{s0['mu']:.3f}",
+                                    phi=f"{s0['phi']:.3f}",
+                                    steps_s=f"{n / max(now - t0, 1e-9):.0f}")
+                last_bar = now
+        if bar is not None:
+            bar.close()
+        self.wall_time = _time.perf_counter() - t0
+
+    # ------------------------------------------------------------------ observation
+    def _observe_all(self):
+        """One observe launch per sample step, shared by every system due at it."""
+        if getattr(self, "_observed_at", None) != self.step_count:
+            self.engine.observe()
+            self._hist_x = self.engine.hist_x.to_numpy()
+            self._hist_v = self.engine.hist_v.to_numpy()
+            self._dz = self.engine.delta_z.to_numpy()
+            self._acc = self.engine.acc.to_numpy()
+            self._acc_steps = self.engine.acc_steps.to_numpy()
+            self._clock = (self.engine.strain.to_numpy(), self.engine.time.to_numpy(),
+                           self.engine.steps.to_numpy())
+            self._observed_at = self.step_count
+
+    def _sample(self, b: int, record: bool = True):
+        """Interval averages since the last sample of system b (SPEC 6)."""
+        from .engine import INSTANT
+
+        self._observe_all()
+        t = self.tracks[b]
+        acc, steps = self._acc[b], int(self._acc_steps[b])
+        if t.last_acc is None or not record:
+            t.last_acc, t.last_acc_steps = acc.copy(), steps
+            return
+        if steps == t.last_acc_steps:
+            return
+        mean = (acc - t.last_acc) / (steps - t.last_acc_steps)
+        t.last_acc, t.last_acc_steps = acc.copy(), steps
+        v = dict(zip(INSTANT, mean))
+        cfg = self.configs[b]
+        P = cfg.flow.pressure
+        strain, time_, step = (c[b] for c in self._clock)
+        z = v["coordination"]
+        zeta = v["sliding_per_grain"] / z if z > 0 else 0.0
+        nb = self.engine.nbins
+        centres_x = (np.arange(nb) + 0.5) * 2 * np.pi / nb
+        centres_v = centres_x - np.pi
+        ax, mx = stats.first_harmonic(self._hist_x[b], centres_x)
+        av, mv = stats.first_harmonic(self._hist_v[b], centres_v)
+        dz = self._dz[b]
+        dz_hist = np.histogram(dz, bins=DZ_BINS)[0]
+        sample = dict(
+            strain=float(strain), time=float(time_),
+            mu=-v["sigma_xy"] / P,                       # tau = -sigma_xy > 0 (see docs)
+            mu_kinetic=-(v["sigma_xy"] + v["kinetic_xy"]) / P,
+            phi=v["area_fraction"],
+            sigma_xx=v["sigma_xx"], sigma_xy=v["sigma_xy"], sigma_yx=v["sigma_yx"],
+            sigma_yy=v["sigma_yy"], kinetic_xx=v["kinetic_xx"], kinetic_xy=v["kinetic_xy"],
+            kinetic_yy=v["kinetic_yy"], coordination=z, sliding_fraction=zeta,
+            delta_z=3.0 + zeta - z, delta_sigma=v["sigma_xx"] / P - 1.0,
+            kinetic_energy=v["kinetic_energy"], rotational_energy=v["rotational_energy"],
+            box_lx=v["box_lx"], box_ly=v["box_ly"],
+            angle_fx=float(ax), amp_fx=float(mx), angle_fv=float(av), amp_fv=float(mv),
+            frac_dz2=float(np.mean(np.abs(dz - 2.0) < DZ_NEAR_TWO)),
+        )
+        t.samples.append(sample)
+        t.hist_x.append(self._hist_x[b].copy())
+        t.hist_v.append(self._hist_v[b].copy())
+        t.dz_hist.append(dz_hist)
+        w = self.writers[b] if hasattr(self, "writers") else None
+        if w is not None:
+            obs = dict(sample)
+            obs.pop("time")
+            obs["orientation_histogram_x"] = self._hist_x[b]
+            obs["orientation_histogram_v"] = self._hist_v[b]
+            obs["delta_z_histogram"] = dz_hist
+            w.append_observables(int(step), float(time_), obs)
+
+    def frame(self, b: int = 0) -> Frame:
+        """The present state of system b as a plain-numpy :class:`Frame`."""
+        e = self.engine
+        sl = lambda name: getattr(e, name).to_numpy()[b]  # noqa: E731
+        return Frame(
+            position=sl("x"), diameter=sl("diameter"),
+            box=Box(float(e.lx[b]), float(e.ly[b]), float(e.offset[b])),
+            delta_z=sl("delta_z"), theta=sl("theta"), velocity=sl("u"),
+            time=float(e.time[b]), strain=float(e.strain[b]), step=int(e.steps[b]),
+        )
+
+    def _save_frame(self, b: int):
+        w = self.writers[b] if hasattr(self, "writers") else None
+        if w is None:
+            return
+        fr = self.frame(b)
+        e = self.engine
+        w.append_frame(fr.step, fr.time, fr.box, dict(
+            position=fr.position, velocity=fr.velocity, theta=fr.theta,
+            omega=e.omega.to_numpy()[b], delta_z=fr.delta_z,
+            contact_count=e.contacts.to_numpy()[b], sliding_count=e.sliding.to_numpy()[b]))
+
+    def _save_kymograph(self, b: int):
+        w = self.writers[b] if hasattr(self, "writers") else None
+        if w is None:
+            return
+        from .render.kymograph import kymograph_line
+
+        fr = self.frame(b)
+        line = kymograph_line(fr, self.configs[b].run.kymograph_width)
+        w.append_observables(fr.step, fr.time, {"kymograph": line.astype(np.float32)})
+
+    def _check_health(self, stage: str):
+        from .engine import FLAG_CELL_OVERFLOW, FLAG_NEIGHBOUR_OVERFLOW
+
+        e = self.engine
+        flags = e.flags.to_numpy()
+        inst = e.instant()
+        steps = e.steps.to_numpy()
+        for b in range(self.systems):
+            where = f"system {b} at step {int(steps[b])} ({stage})"
+            if flags[b] & FLAG_NEIGHBOUR_OVERFLOW:
+                raise SimulationError(
+                    f"{where}: a grain has more than engine.neighbour_capacity = "
+                    f"{e.C} neighbours: raise it, or the packing collapsed (time step too large?)")
+            if flags[b] & FLAG_CELL_OVERFLOW:
+                raise SimulationError(
+                    f"{where}: a neighbour cell overflowed: the box grew or collapsed "
+                    f"(barostat runaway?)")
+            if not np.all(np.isfinite(inst[b])):
+                raise SimulationError(
+                    f"{where}: non-finite stress or velocity: time step too large "
+                    f"(run.time_step_fraction) or unstable barostat")
+
+    # ------------------------------------------------------------------ summary
+    def summary(self, b: int = 0) -> dict:
+        """Steady-state averages of system b after ``run.transient_strain`` (SPEC 6)."""
+        cfg = self.configs[b]
+        t = self.tracks[b]
+        keep = [k for k, s in enumerate(t.samples) if s["strain"] >= cfg.run.transient_strain]
+        blocks = cfg.run.error_blocks
+        out = dict(inertial_number=cfg.flow.inertial_number, activity=cfg.flow.activity)
+        for key in ("mu", "phi", "coordination", "sliding_fraction", "delta_z", "delta_sigma",
+                    "frac_dz2", "sigma_yy", "kinetic_yy", "mu_kinetic", "sigma_xx"):
+            out[key], out[key + "_err"] = stats.block_average(
+                [t.samples[k][key] for k in keep], blocks)
+        nb = self.engine.nbins
+        centres_x = (np.arange(nb) + 0.5) * 2 * np.pi / nb
+        centres_v = centres_x - np.pi
+        for key, hists, centres in (("fx", t.hist_x, centres_x), ("fv", t.hist_v, centres_v)):
+            h = np.array([hists[k] for k in keep]) if keep else np.zeros((0, nb))
+            ang, amp = stats.first_harmonic(h.sum(axis=0), centres) if keep else (np.nan, np.nan)
+            out[f"angle_{key}"] = float(ang)
+            out[f"amp_{key}"] = float(amp)
+            out[f"angle_{key}_err"] = stats.circular_block_error(h, centres, blocks) if keep else np.nan
+        dzh = np.array([t.dz_hist[k] for k in keep]).sum(axis=0) if keep else np.zeros(len(DZ_BINS) - 1)
+        out["dz_hist"] = dzh
+        strains = [t.samples[k]["strain"] for k in keep]
+        out["strain_averaged"] = float(strains[-1] - cfg.run.transient_strain) if strains else 0.0
+        out["samples"] = len(keep)
+        out["steps"] = int(t.total_steps)
+        out["time_step"] = self.dt
+        out["shear_rate"] = self.derived[b].shear_rate
+        return out
+
+
+def _bar(progress, total, desc):
+    if not progress:
+        return None
+    from tqdm import tqdm
+
+    return tqdm(total=total, desc=desc, unit="step", dynamic_ncols=True, leave=True)

@@ -1,0 +1,54 @@
+"""Shared set-up: Taichi starts once per session; small hand-built engines for physics tests."""
+
+import os
+
+import numpy as np
+import pytest
+
+os.environ.setdefault("TI_LOG_LEVEL", "warn")
+
+from activegran import backend  # noqa: E402
+
+backend.init(arch="cpu")
+
+from activegran.engine import MODE_SHEAR, Engine  # noqa: E402
+from activegran.units import standard_damping_ratio  # noqa: E402
+
+
+def make_engine(x, u, diameter, box, *, shear_rate=0.0, stiffness=1e4, restitution=1.0,
+                friction=0.0, stiffness_ratio=0.5, damping_ratio=None, dt=None, omega=None,
+                theta=None, force=0.0, skin=0.3, systems=1, max_box=(12.0, 12.0), capacity=32,
+                offset=0.0):
+    """An Engine holding one hand-built system (copied into every system slot)."""
+    x = np.asarray(x, float)
+    n = len(x)
+    diameter = np.asarray(diameter, float)
+    mass = np.pi * diameter**2 / 4
+    if damping_ratio is None:
+        damping_ratio = standard_damping_ratio(restitution)
+    if dt is None:
+        m_eff = mass.min() / 2
+        dt = 0.02 * np.pi * np.sqrt(m_eff / stiffness)
+    e = Engine(systems, n, time_step=dt, normal_stiffness=stiffness,
+               tangential_stiffness=stiffness * stiffness_ratio, friction=friction,
+               damping_ratio=damping_ratio, pressure=1.0, skin=skin,
+               max_diameter=max(1.2, diameter.max()), min_diameter=min(0.8, diameter.min()),
+               max_box=max_box, neighbour_capacity=capacity)
+    fields = dict(x=x, u=np.asarray(u, float), diameter=diameter, mass=mass,
+                  inertia=mass * diameter**2 / 8,
+                  omega=np.zeros(n) if omega is None else np.asarray(omega, float),
+                  theta=np.zeros(n) if theta is None else np.asarray(theta, float))
+    for name, arr in fields.items():
+        getattr(e, name).from_numpy(np.stack([arr] * systems))
+    for b in range(systems):
+        e.set_box(b, box[0], box[1], offset)
+        e.set_system(b, mode=MODE_SHEAR, running=1, shear_rate=shear_rate, force_target=force,
+                     force_now=force, baro_coef=0.0, loco_time=0.0, ramp_strain=0.0)
+    e.init_system_sums()
+    e.refresh()
+    return e
+
+
+@pytest.fixture
+def engine_factory():
+    return make_engine

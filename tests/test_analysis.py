@@ -1,0 +1,431 @@
+"""Rheology analysis (SPEC 7): fits, constant-volume view, report. Fast, no Taichi."""
+
+import csv
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from activegran.analysis import (
+    REQUIRED_COLUMNS,
+    ConstantVolume,
+    FluidityLimit,
+    IsostaticityCrossing,
+    NewtonianRegime,
+    NormalStressDifference,
+    RheologyFits,
+    RigidityTransition,
+    analyze,
+    fit_mu_of_i,
+    fit_phi_of_i,
+    line_root,
+    load_index,
+    make_report,
+    maximal_fluidity,
+    mu_of_i,
+    pool_monotone,
+    quasi_static,
+    sign_changes,
+)
+
+REPLICAS = 200
+
+# Synthetic rheology used by several tests (SPEC 7 laws with known parameters).
+A_T = 0.5
+MU_PLATEAU = 0.28
+DELTA_MU, I_0 = 0.5, 0.05
+PHI0, PHI_SLOPE_A, B = 0.80, 0.25, 0.4
+C_SIGMA = 0.3
+
+
+def mu_c_true(a):
+    a = np.asarray(a, float)
+    falling = MU_PLATEAU * (A_T - a) / (A_T - 0.2)
+    return np.where(a <= 0.2, MU_PLATEAU, np.clip(falling, 0.0, None))
+
+
+def synthetic_index(rng, activities=np.linspace(0, 1, 11), inertial=np.geomspace(3e-4, 0.3, 8),
+                    noise=1e-3, histograms=True):
+    """A full index table from known laws, with Gaussian noise of the quoted error."""
+    a, i = (g.ravel() for g in np.meshgrid(activities, inertial, indexing="ij"))
+    n = a.size
+    err = np.full(n, noise)
+    mu = mu_of_i(i, mu_c_true(a), DELTA_MU, I_0)
+    phi = PHI0 - PHI_SLOPE_A * a - B * i
+    delta_z = -0.3 + 0.8 * a + 2.0 * i
+    table = {
+        "inertial_number": i, "activity": a,
+        "mu": mu + rng.normal(0, noise, n), "phi": phi + rng.normal(0, noise, n),
+        "coordination": 3.5 - 0.8 * a, "sliding_fraction": 0.1 + 0.0 * a,
+        "delta_z": delta_z + rng.normal(0, noise, n),
+        "delta_sigma": C_SIGMA * np.clip(a - A_T, 0, None) + rng.normal(0, noise, n),
+        "angle_fx": 0.3 * a, "angle_fv": 0.5 + 0.1 * a, "amp_fx": 0.1 * a, "amp_fv": 0.2 * a,
+        "frac_dz2": 0.1 + 0.4 * a, "strain_averaged": np.full(n, 120.0),
+    }
+    for name in ("mu", "phi", "coordination", "sliding_fraction", "delta_z", "delta_sigma",
+                 "angle_fx", "angle_fv", "frac_dz2"):
+        table[name + "_err"] = err.copy()
+    if histograms:
+        centres = np.linspace(-3, 3, 25)[:-1] + 0.125
+        table["dz_hist"] = np.array([np.round(1000 * np.exp(-0.5 * ((centres - m) / 0.8) ** 2))
+                                     for m in delta_z])
+    return table
+
+
+def write_csv(table, path):
+    """What the sweep runner writes: a header, dz_hist as a JSON list string."""
+    names = list(table)
+    with open(path, "w", newline="") as fh:
+        w = csv.writer(fh)
+        w.writerow(names)
+        for k in range(len(table["activity"])):
+            w.writerow([json.dumps(table[c][k].tolist()) if c == "dz_hist" else table[c][k]
+                        for c in names])
+
+
+def coverage(estimates, errors, truth, k=2.0):
+    estimates, errors = np.asarray(estimates), np.asarray(errors)
+    return float(np.mean(np.abs(estimates - truth) <= k * errors))
+
+
+# --------------------------------------------------------------------------- fits
+
+
+def test_mu_fit_recovers_parameters_with_honest_errors():
+    rng = np.random.default_rng(1)
+    i = np.geomspace(1e-4, 0.3, 12)
+    truth = {"mu_c": 0.25, "delta_mu": 0.35, "i_0": 0.03}
+    truth["a"] = truth["delta_mu"] / truth["i_0"]
+    clean = mu_of_i(i, truth["mu_c"], truth["delta_mu"], truth["i_0"])
+    sigma = np.full(i.size, 0.005)
+    fits = [fit_mu_of_i(i, clean + rng.normal(0, sigma), sigma) for _ in range(REPLICAS)]
+    assert all(f.ok and f.weighted for f in fits)
+    for name, value in truth.items():
+        est = np.array([f.params[name] for f in fits])
+        err = np.array([f.errors[name] for f in fits])
+        assert np.all(np.isfinite(err)) and np.all(err > 0)
+        assert 0.9 <= coverage(est, err, value) <= 0.99, name
+        assert abs(np.median(est) - value) < 0.5 * np.median(err), name
+    chi2 = np.array([f.chi2_red for f in fits])
+    assert 0.8 < chi2.mean() < 1.2
+
+
+def test_mu_fit_without_errors_and_with_too_few_points():
+    i = np.geomspace(1e-3, 0.3, 6)
+    mu = mu_of_i(i, 0.2, 0.3, 0.02)
+    fit = fit_mu_of_i(i, mu, None)
+    assert fit.ok and not fit.weighted and np.isnan(fit.chi2_red)
+    np.testing.assert_allclose([fit.params[n] for n in ("mu_c", "delta_mu", "i_0")],
+                               [0.2, 0.3, 0.02], rtol=1e-5)
+    # a NaN error bar makes the series unweighted rather than dropping the fit
+    assert not fit_mu_of_i(i, mu, np.r_[np.nan, np.ones(5)]).weighted
+    few = fit_mu_of_i(i[:2], mu[:2], np.full(2, 0.01))
+    assert not few.ok and "distinct I" in few.reason and np.isnan(few.params["mu_c"])
+    d = few.as_dict()
+    assert d["mu_c"]["value"] is None and d["reason"]
+
+
+def test_mu_fit_newtonian_branch_has_mu_c_at_its_bound():
+    i = np.geomspace(1e-3, 0.3, 8)
+    mu = mu_of_i(i, 0.0, 0.6, 0.1)
+    fit = fit_mu_of_i(i, mu + 1e-4 * np.sin(7 * i), np.full(i.size, 1e-4))
+    assert fit.ok and fit.params["mu_c"] < 1e-3
+    assert fit.params["a"] == pytest.approx(6.0, rel=1e-2)
+    assert fit.note and "mu_c" in fit.note
+
+
+def test_phi_fit_recovers_parameters_with_honest_errors():
+    rng = np.random.default_rng(2)
+    i = np.geomspace(1e-4, 0.3, 8)
+    sigma = np.full(i.size, 2e-3)
+    fits = [fit_phi_of_i(i, 0.81 - 0.37 * i + rng.normal(0, sigma), sigma)
+            for _ in range(REPLICAS)]
+    for name, value in (("phi_c", 0.81), ("b", 0.37)):
+        est = [f.params[name] for f in fits]
+        err = [f.errors[name] for f in fits]
+        assert 0.9 <= coverage(est, err, value) <= 0.99
+    assert not fit_phi_of_i([0.01], [0.8]).ok
+
+
+def test_rheology_fits_per_activity():
+    table = synthetic_index(np.random.default_rng(3))
+    rheo = RheologyFits().compute(table)
+    np.testing.assert_allclose(rheo.activity, np.linspace(0, 1, 11))
+    mu_c, mu_c_err = rheo.values("mu_c")
+    assert np.all(np.abs(mu_c - mu_c_true(rheo.activity)) < 4 * mu_c_err + 1e-3)
+    phi_c, phi_c_err = rheo.values("phi_c")
+    np.testing.assert_allclose(phi_c, PHI0 - PHI_SLOPE_A * rheo.activity, atol=5 * phi_c_err.max())
+    b, _ = rheo.values("b")
+    np.testing.assert_allclose(b, B, atol=0.02)
+
+
+# --------------------------------------------------------------------------- transitions
+
+
+def test_rigidity_transition_recovers_a_t_with_honest_error():
+    rng = np.random.default_rng(4)
+    a = np.linspace(0, 1, 21)
+    sigma = np.full(a.size, 0.005)
+    results = []
+    for _ in range(REPLICAS):
+        mu_c = np.clip(mu_c_true(a) + rng.normal(0, sigma), 0, None)
+        rig = RigidityTransition().compute(a, mu_c, sigma)
+        assert rig.fit.ok
+        # only falling-part points: above the plateau activities, up to A_t
+        assert np.all((rig.activity[rig.used] > 0.2) & (rig.activity[rig.used] <= A_T))
+        results.append((rig.a_t, rig.a_t_err))
+    est, err = np.array(results).T
+    assert 0.9 <= coverage(est, err, A_T) <= 0.99
+    assert np.median(err) < 0.01
+
+
+def test_rigidity_transition_without_a_falling_part_says_why():
+    a = np.linspace(0, 0.2, 5)
+    rig = RigidityTransition().compute(a, np.full(5, 0.28), np.full(5, 0.01))
+    assert not rig.fit.ok and np.isnan(rig.a_t) and "falling part" in rig.reason
+    assert not RigidityTransition().compute([0.0], [0.3]).fit.ok
+
+
+def test_sign_change_located_with_propagated_error():
+    a = np.linspace(0, 1, 11)
+    crossings = sign_changes(a, -0.3 + 0.8 * a)  # exact root at 0.375
+    assert len(crossings) == 1 and crossings[0][0] == pytest.approx(0.375)
+    # the propagated error matches the scatter of the interpolated root
+    rng = np.random.default_rng(5)
+    s = np.full(a.size, 0.005)  # small against the bracketing values: linear regime
+    roots = [sign_changes(a, -0.3 + 0.8 * a + rng.normal(0, s), s) for _ in range(2000)]
+    single = [r[0] for r in roots if len(r) == 1]
+    x0, e0 = np.array(single).T
+    assert np.std(x0) == pytest.approx(np.median(e0), rel=0.15)
+    assert abs(np.mean(x0) - 0.375) < 0.01
+    iso = IsostaticityCrossing().compute(a, -0.3 + 0.8 * a, s)
+    assert iso.a_iso == pytest.approx(0.375) and iso.a_iso_err > 0 and iso.reason is None
+    none = IsostaticityCrossing().compute(a, 1 + a)
+    assert np.isnan(none.a_iso) and "does not change sign" in none.reason
+    # two crossings both reported, in ascending A
+    assert [round(x, 6) for x, _ in sign_changes(a, np.abs(a - 0.5) - 0.25)] == [0.25, 0.75]
+
+
+def test_line_root_error_from_covariance():
+    rng = np.random.default_rng(6)
+    x = np.linspace(0.6, 0.75, 5)
+    s = np.full(x.size, 0.05)
+    res = [line_root(x, 8.0 * (0.8 - x) + rng.normal(0, s), s) for _ in range(REPLICAS)]
+    est = [r.params["root"] for r in res]
+    err = [r.errors["root"] for r in res]
+    assert 0.9 <= coverage(est, err, 0.8) <= 0.99
+    assert not line_root([1.0, 1.0], [0.0, 1.0]).ok
+
+
+def test_newtonian_regime_and_normal_stress_difference():
+    table = synthetic_index(np.random.default_rng(7), noise=1e-4)
+    newt = NewtonianRegime(i_max=3e-3).compute(table, A_T)
+    auto = NewtonianRegime().compute(table, A_T, {a: I_0 for a in newt.activity})
+    np.testing.assert_allclose(auto.i_cut, 0.2 * I_0)
+    np.testing.assert_allclose(auto.a[0], DELTA_MU / I_0, rtol=0.15)
+    assert np.all(newt.activity > A_T)
+    a, a_err = newt.a
+    np.testing.assert_allclose(a, DELTA_MU / I_0, rtol=0.1)  # mu ~ a I at I << I_0
+    slope, _ = newt.slope
+    np.testing.assert_allclose(slope, 1.0, atol=0.1)
+    assert "A_t not determined" in NewtonianRegime().compute(table, np.nan).reason
+
+    qs = quasi_static(table)
+    nsd = NormalStressDifference().compute(qs["activity"], qs["delta_sigma"],
+                                           qs["delta_sigma_err"], A_T, 0.01)
+    assert abs(nsd.c - C_SIGMA) < 3 * nsd.c_err
+    assert nsd.free_fit.params["root"] == pytest.approx(A_T, abs=0.01)
+    bare = NormalStressDifference().compute(qs["activity"], qs["delta_sigma"],
+                                            qs["delta_sigma_err"], A_T)
+    assert bare.c_err < nsd.c_err  # the A_t error is propagated into c
+    assert not NormalStressDifference().compute(qs["activity"], qs["delta_sigma"], None,
+                                                np.nan).fit.ok
+
+
+# --------------------------------------------------------------------------- constant volume
+
+
+def analytic_fluidity(phi, gamma, mu):
+    """G(Gamma) at fixed phi for phi(I, A) = PHI0 - k A - B I (SPEC 1: I = Gamma sqrt(A)).
+
+    With s = sqrt(A): k s^2 + B Gamma s - (PHI0 - phi) = 0, then G = s I / mu(I, A).
+    """
+    k = PHI_SLOPE_A
+    s = (-B * gamma + np.sqrt((B * gamma) ** 2 + 4 * k * (PHI0 - phi))) / (2 * k)
+    i = gamma * s
+    return s * i / mu(i, s * s)
+
+
+def test_constant_volume_interpolation_returns_known_fluidity():
+    def mu(i, a):
+        return mu_of_i(i, 0.02 + 0.3 * (1 - a), DELTA_MU, I_0)
+
+    activities = np.linspace(0.05, 1.0, 20)
+    inertial = np.geomspace(1e-4, 0.3, 80)
+    a, i = (g.ravel() for g in np.meshgrid(activities, inertial, indexing="ij"))
+    table = {"activity": a, "inertial_number": i, "mu": mu(i, a),
+             "phi": PHI0 - PHI_SLOPE_A * a - B * i, "delta_z": a - 0.5,
+             "mu_err": np.full(a.size, 1e-3), "phi_err": np.full(a.size, 1e-3)}
+    phis = [0.62, 0.66, 0.70, 0.74]
+    cv = ConstantVolume(phi_values=phis).compute(table)
+    np.testing.assert_allclose(cv.phi, phis)
+    assert cv.fluidity.shape == (4, 20)
+    for k, phi in enumerate(phis):
+        gamma, g, g_err = cv.curve(k)
+        assert gamma.size >= 4
+        np.testing.assert_allclose(g, analytic_fluidity(phi, gamma, mu), rtol=5e-3)
+        assert np.all(np.isfinite(g_err) & (g_err > 0))
+        # each A column: Gamma is I*(A) / sqrt(A) with I* = (phi_c(A) - phi) / B
+        cols = np.isfinite(cv.gamma[k])
+        i_star = (PHI0 - PHI_SLOPE_A * cv.activity[cols] - phi) / B
+        np.testing.assert_allclose(cv.gamma[k][cols], i_star / np.sqrt(cv.activity[cols]),
+                                   rtol=2e-3)
+    # activity 0 is excluded (Gamma needs A > 0); default phi grid lies inside the data
+    table0 = {n: np.r_[v, v[:5]] for n, v in table.items()}
+    table0["activity"][-5:] = 0.0
+    cv0 = ConstantVolume().compute(table0)
+    assert np.all(cv0.activity > 0) and cv0.phi.size == 8
+    assert np.nanmin(cv0.fluidity) > 0
+
+
+def test_pool_monotone_removes_violations():
+    phi = np.array([0.80, 0.79, 0.792, 0.77, 0.76])
+    pooled, cols = pool_monotone(phi, {"x": np.arange(5.0)}, decreasing=True)
+    assert np.all(np.diff(pooled) < 0)
+    np.testing.assert_allclose(pooled, [0.80, 0.791, 0.77, 0.76])
+    np.testing.assert_allclose(cols["x"], [0, 1.5, 3, 4])
+    same, _ = pool_monotone(phi[[0, 1, 3, 4]], {}, decreasing=True)
+    np.testing.assert_allclose(same, phi[[0, 1, 3, 4]])
+
+
+def test_fluidity_limit_recovers_g_c_and_phi_t():
+    rng = np.random.default_rng(8)
+    phi = np.linspace(0.60, 0.76, 9)
+    phi_t = 0.70
+    g_c = np.clip(20.0 * (phi_t - phi), 0, None)
+    gamma = np.tile(np.geomspace(1e-3, 1e-1, 6), (phi.size, 1))
+    sigma = 1e-3
+    fluidity = g_c[:, None] + 3.0 * gamma + rng.normal(0, sigma, gamma.shape)
+    lim = FluidityLimit().compute(phi, gamma, fluidity, np.full(gamma.shape, sigma))
+    est, err = lim.g_c
+    assert np.all(np.abs(est - g_c) < 4 * err)
+    assert abs(lim.phi_t - phi_t) < 3 * lim.phi_t_err + 1e-4
+    assert np.all(phi[lim.used] < phi_t)
+    empty = FluidityLimit().compute(phi[:1], gamma[:1, :1], fluidity[:1, :1])
+    assert not empty.root_fit.ok and np.isnan(empty.phi_t)
+
+
+def test_max_fluidity_line():
+    gamma = np.geomspace(1e-3, 1.0, 13)
+    peak = np.array([0.01, 0.1, 2.0])  # the last one lies beyond the sampled range
+    g = np.exp(-0.5 * ((np.log(gamma)[None, :] - np.log(peak)[:, None]) / 0.8) ** 2)
+    gamma_max, g_max, interior = maximal_fluidity(np.tile(gamma, (3, 1)), g)
+    np.testing.assert_array_equal(interior, [True, True, False])
+    np.testing.assert_allclose(gamma_max[:2], peak[:2], rtol=0.05)
+    np.testing.assert_allclose(g_max[:2], 1.0, atol=0.02)
+    assert gamma_max[2] == gamma[-1]
+
+
+# --------------------------------------------------------------------------- io and report
+
+
+def test_load_index_names_the_missing_column(tmp_path):
+    table = synthetic_index(np.random.default_rng(9))
+    for name in ("mu", "delta_z_err", "strain_averaged"):
+        broken = {k: v for k, v in table.items() if k != name}
+        with pytest.raises(ValueError, match=f"missing column '{name}'") as info:
+            load_index(broken)
+        assert "\n" not in str(info.value)
+        write_csv(broken, tmp_path / "index.csv")
+        with pytest.raises(ValueError, match=f"missing column '{name}'"):
+            load_index(tmp_path)
+    bad = dict(table, mu=np.array(["x"] * table["mu"].size, dtype=object))
+    with pytest.raises(ValueError, match="column 'mu' row 0"):
+        load_index(bad)
+
+
+def test_load_index_csv_round_trip(tmp_path):
+    table = synthetic_index(np.random.default_rng(10))
+    table["run"] = np.array([f"run{k:03d}" for k in range(table["mu"].size)])
+    write_csv(table, tmp_path / "index.csv")
+    back = load_index(tmp_path / "index.csv")
+    assert set(REQUIRED_COLUMNS) <= set(back)
+    np.testing.assert_array_equal(back["mu"], table["mu"])
+    np.testing.assert_array_equal(back["dz_hist"], table["dz_hist"])
+    assert back["run"][3] == "run003"
+
+
+def test_make_report_writes_every_file(tmp_path):
+    table = synthetic_index(np.random.default_rng(11), noise=2e-3)
+    write_csv(table, tmp_path / "index.csv")
+    report = analyze(tmp_path, tmp_path / "report")
+    out = tmp_path / "report"
+    expected = ["mu_of_i", "phi_of_i", "mu_c_of_a", "mu_parameters_of_a", "newtonian",
+                "phi_c_of_a", "delta_sigma_of_a", "delta_z_of_a", "angles_of_a",
+                "frac_dz2_of_a", "dz_histograms", "g_of_gamma", "g_c_of_phi",
+                "phase_diagram_a_i", "phase_diagram_phi_gamma"]
+    md = (out / "report.md").read_text()
+    for name in expected:
+        png = out / f"{name}.png"
+        assert png.stat().st_size > 1000 and png.read_bytes()[:4] == b"\x89PNG"
+        assert f"]({name}.png)" in md
+    assert {p.name for p in report.files} == {f"{n}.png" for n in expected} | {
+        "fit_parameters.csv", "fit_parameters.json", "report.md"}
+    params = json.loads((out / "fit_parameters.json").read_text())
+    a_t = params["rigidity_transition"]["A_t"]
+    assert abs(a_t["value"] - A_T) < 4 * a_t["error"] + 0.01
+    assert params["isostaticity"]["A_iso"]["value"] == pytest.approx(0.37, abs=0.02)
+    assert params["normal_stress_difference"]["c"]["value"] == pytest.approx(C_SIGMA, rel=0.1)
+    assert params["constant_volume"]["phi"] and params["per_activity"][0]["mu_of_i"]["mu_c"]
+    with open(out / "fit_parameters.csv", newline="") as fh:
+        rows = list(csv.DictReader(fh))
+    assert {"A_t", "mu_c", "delta_mu", "i_0", "a", "phi_c", "b", "c", "phi_t", "G_c"} <= {
+        r["parameter"] for r in rows}
+    assert "A_t" in md and "±" in md
+
+
+def test_make_report_degrades_with_one_inertial_number_per_activity(tmp_path):
+    table = synthetic_index(np.random.default_rng(12), inertial=np.array([1e-3]),
+                            histograms=False)
+    table["strain_averaged"][:] = 20.0
+    report = make_report(table, tmp_path)
+    params = json.loads((tmp_path / "fit_parameters.json").read_text())
+    first = params["per_activity"][0]["mu_of_i"]
+    assert first["mu_c"]["value"] is None and "distinct I" in first["reason"]
+    a_t = params["rigidity_transition"]["A_t"]
+    assert a_t["value"] is None and a_t["reason"]
+    assert params["normal_stress_difference"]["c"]["value"] is None
+    assert params["constant_volume"]["phi_t"]["value"] is None
+    assert params["isostaticity"]["A_iso"]["value"] is not None  # needs one I only
+    assert any("strain" in w for w in params["warnings"])
+    assert any("dz_hist" in w for w in params["warnings"])
+    md = (tmp_path / "report.md").read_text()
+    assert "distinct I" in md and "n/a" in md
+    for path in report.files:
+        assert path.exists()
+        if path.suffix == ".png":
+            assert f"]({path.name})" in md
+    assert not (tmp_path / "dz_histograms.png").exists()
+
+
+@pytest.mark.parametrize("case", ["single point", "header only", "passive only"])
+def test_make_report_on_degenerate_tables(tmp_path, case):
+    full = synthetic_index(np.random.default_rng(13))
+    rows = {"single point": slice(0, 1), "header only": slice(0, 0),
+            "passive only": full["activity"] == 0}[case]
+    write_csv({k: v[rows] for k, v in full.items()}, tmp_path / "index.csv")
+    report = analyze(tmp_path / "index.csv", tmp_path / "out")
+    md = (tmp_path / "out" / "report.md").read_text()
+    assert all(p.exists() for p in report.files) and len(report.files) > 10
+    phi_t = report.parameters["constant_volume"]["phi_t"]
+    assert phi_t["value"] is None and "A > 0" in phi_t["reason"]
+    assert report.parameters["rigidity_transition"]["A_t"]["reason"]
+    assert "n/a" in md
+
+
+def test_analysis_imports_without_taichi():
+    code = ("import sys, activegran.analysis, activegran.analysis.report; "
+            "assert 'taichi' not in sys.modules; assert 'matplotlib.pyplot' not in sys.modules")
+    subprocess.run([sys.executable, "-c", code], check=True)
