@@ -118,7 +118,7 @@ class EngineSection:
     arch: str = _p("cpu", choices=("cpu", "cuda"))
     threads: int = _p(0, lo=0, hi=4096, doc="CPU threads (0 = all)")
     skin: float = _p(0.3, lo=0.0, lo_open=True, hi=5.0, doc="Verlet skin [d]")
-    neighbour_capacity: int = _p(32, lo=4, hi=1024, doc="neighbour slots per grain")
+    neighbour_capacity: int = _p(16, lo=4, hi=1024, doc="neighbour slots per grain")
     histogram_bins: int = _p(36, lo=4, hi=3600, doc="bins of the orientation histograms")
 
 

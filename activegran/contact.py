@@ -20,6 +20,7 @@ class ContactLaw:
     tangential_stiffness: ti.f64
     friction: ti.f64
     damping_ratio: ti.f64
+    tangential_compliance: ti.f64  # 1/k_t (0 when k_t = 0)
 
 
 @ti.func
@@ -53,6 +54,6 @@ def evaluate(
         sign = 1.0
         if xi_new < 0.0:
             sign = -1.0
-        xi_new = sign * limit / law.tangential_stiffness
+        xi_new = sign * limit * law.tangential_compliance
         ft = -law.tangential_stiffness * xi_new
     return fn, ft, xi_new, sliding

@@ -132,17 +132,20 @@ class Engine:
 
         f64, i32 = ti.f64, ti.i32
         # per-grain state
-        self.x = ti.Vector.field(2, f64, shape=(B, N))
+        # what a grain's partners read sits together (one AOS record per grain: few cache lines)
+        self.x = ti.Vector.field(2, f64)
+        self.uh = ti.Vector.field(2, f64)      # half-step velocity
+        self.up = ti.Vector.field(2, f64)      # predicted full-step velocity (damping)
+        self.omegah = ti.field(f64)
+        self.diameter = ti.field(f64)
+        self.mass = ti.field(f64)
+        ti.root.dense(ti.ij, (B, N)).place(self.x, self.uh, self.up, self.omegah,
+                                          self.diameter, self.mass)
         self.u = ti.Vector.field(2, f64, shape=(B, N))        # velocity at integer steps
-        self.uh = ti.Vector.field(2, f64, shape=(B, N))       # half-step velocity (read by pairs)
-        self.up = ti.Vector.field(2, f64, shape=(B, N))       # predicted full-step velocity
         self.theta = ti.field(f64, shape=(B, N))
         self.omega = ti.field(f64, shape=(B, N))
-        self.omegah = ti.field(f64, shape=(B, N))
         self.force = ti.Vector.field(2, f64, shape=(B, N))    # contacts + active
         self.torque = ti.field(f64, shape=(B, N))
-        self.diameter = ti.field(f64, shape=(B, N))
-        self.mass = ti.field(f64, shape=(B, N))
         self.inertia = ti.field(f64, shape=(B, N))
         self.disp = ti.Vector.field(2, f64, shape=(B, N))     # since the last neighbour build
         self.contacts = ti.field(i32, shape=(B, N))           # Z_i
@@ -153,6 +156,11 @@ class Engine:
         self.nb_n = ti.field(i32, shape=(B, N))
         self.xi = ti.field(f64, shape=(B, N, self.C))
         self.nb_new = ti.field(i32, shape=(B, N, self.C))
+        # image of the partner used by each slot: r_ij = r_i - r_j - k (offset, L_y) - m (L_x, 0)
+        self.nb_k = ti.field(ti.i8, shape=(B, N, self.C))
+        self.nb_m = ti.field(ti.i8, shape=(B, N, self.C))
+        self.nb_k_new = ti.field(ti.i8, shape=(B, N, self.C))
+        self.nb_m_new = ti.field(ti.i8, shape=(B, N, self.C))
         self.xi_new = ti.field(f64, shape=(B, N, self.C))
         # cell bins
         self.cell_n = ti.field(i32, shape=(B, self.cells))
@@ -191,9 +199,10 @@ class Engine:
         self.ncx = ti.field(i32, shape=B)
         self.ncy = ti.field(i32, shape=B)
         self.flags = ti.field(i32, shape=B)
-        self.max_overlap = ti.field(f64, shape=(B, self.NB))  # largest delta/d per block
-        self.block_disp = ti.field(f64, shape=(B, self.NB))
+        self.max_overlap = ti.field(f64, shape=B)  # largest overlap delta [d] (atomic max)
+        self.max_disp2 = ti.field(f64, shape=B)    # largest |disp|^2 since the build
         # reductions
+        self.raw = ti.field(f64, shape=(B, N, self.nraw))      # per-grain contributions
         self.partial = ti.field(f64, shape=(B, self.NB, self.nraw))
         self.inst = ti.field(f64, shape=(B, self.nq))
         self.acc = ti.field(f64, shape=(B, self.nq))
@@ -294,33 +303,33 @@ class Engine:
 
     @ti.func
     def _phase_drift(self):
-        """Phase 2 (per block): half kick, drift, rescale, wrap (SPEC 4, 5)."""
-        for b, blk in ti.ndrange(self.B, self.NB):
+        """Phase 2 (per grain): half kick, drift, affine rescale with the box (SPEC 4, 5).
+
+        Positions are not wrapped here: between two neighbour builds a grain may leave the
+        cell, and each listed pair keeps the image it had at the build (phase 5).  The
+        wrap, with its Lees-Edwards velocity jump, happens at the next build (phase 4).
+        """
+        for b, i in ti.ndrange(self.B, self.N):
             if self.running[b]:
                 dt = self.time_step[None]
-                lx, ly, off = self.lx[b], self.ly[b], self.offset[b]
-                image_velocity = self.shear_rate[b] * ly
                 sc = self.scale[b]
-                dmax = 0.0
-                for i in range(blk * self.BS, ti.min((blk + 1) * self.BS, self.N)):
-                    u = self.u[b, i] - self.loco_v[b] + 0.5 * dt * self.force[b, i] / self.mass[b, i]
-                    w = self.omega[b, i] + 0.5 * dt * self.torque[b, i] / self.inertia[b, i]
-                    p = self.x[b, i] + dt * u - self.loco_x[b]
-                    q = ti.Vector([p[0] * sc[0], p[1] * sc[1]])
-                    # non-affine displacement since the last build (affine part: phase 3)
-                    na = u
-                    na[0] -= self.shear_rate[b] * self.x[b, i][1]
-                    d = self.disp[b, i] + dt * na
-                    self.disp[b, i] = d
-                    dmax = ti.max(dmax, d.norm_sqr())
-                    r, k = self._geo.wrap(q, lx, ly, off)
-                    u[0] -= k * image_velocity
-                    self.x[b, i] = r
-                    self.uh[b, i] = u
-                    self.up[b, i] = u + 0.5 * dt * self.force[b, i] / self.mass[b, i]
-                    self.omegah[b, i] = w
-                    self.theta[b, i] += dt * w
-                self.block_disp[b, blk] = dmax
+                inv_m = 1.0 / self.mass[b, i]
+                u = self.u[b, i] - self.loco_v[b] + 0.5 * dt * self.force[b, i] * inv_m
+                w = self.omega[b, i] + 0.5 * dt * self.torque[b, i] / self.inertia[b, i]
+                p = self.x[b, i] + dt * u - self.loco_x[b]
+                # non-affine displacement since the last build (affine part: phase 3)
+                na = u
+                na[0] -= self.shear_rate[b] * self.x[b, i][1]
+                d = self.disp[b, i] + dt * na
+                self.disp[b, i] = d
+                d2 = d.norm_sqr()
+                if d2 > self.max_disp2[b]:
+                    ti.atomic_max(self.max_disp2[b], d2)
+                self.x[b, i] = ti.Vector([p[0] * sc[0], p[1] * sc[1]])
+                self.uh[b, i] = u
+                self.up[b, i] = u + 0.5 * dt * self.force[b, i] * inv_m
+                self.omegah[b, i] = w
+                self.theta[b, i] += dt * w
 
     @ti.func
     def _phase_decide(self, force_rebuild: ti.template()):
@@ -329,9 +338,7 @@ class Engine:
         for b in range(self.B):
             self.need_rebuild[b] = 0
             if self.running[b]:
-                dmax = 0.0
-                for blk in range(self.NB):
-                    dmax = ti.max(dmax, self.block_disp[b, blk])
+                dmax = self.max_disp2[b]
                 # A pair's separation changes by at most the two non-affine displacements
                 # plus the affine strain and box rescaling acting over the pair distance
                 # (bounded by twice the list reach).
@@ -344,6 +351,7 @@ class Engine:
                 )
                 if ti.static(force_rebuild) or moved > self.skin:
                     self.need_rebuild[b] = 1
+                    self.max_disp2[b] = 0.0
                     self.rebuilds[b] += 1
                     self.build_offset[b] = self.offset_total[b]
                     self.build_strain[b] = self.strain[b]
@@ -369,7 +377,14 @@ class Engine:
         """Phase 4 (per grain): cell bins (slot order is irrelevant: lists get sorted)."""
         for b, i in ti.ndrange(self.B, self.N):
             if self.need_rebuild[b]:
-                cx, cy = self._cell_of(b, self.x[b, i])
+                # wrap into the cell: x shift and velocity jump across the sheared edge (SPEC 4)
+                r, k = self._geo.wrap(self.x[b, i], self.lx[b], self.ly[b], self.offset[b])
+                jump = ti.Vector([k * self.shear_rate[b] * self.ly[b], 0.0])
+                self.x[b, i] = r
+                self.u[b, i] -= jump
+                self.uh[b, i] -= jump
+                self.up[b, i] -= jump
+                cx, cy = self._cell_of(b, r)
                 c = cy * self.ncx[b] + cx
                 slot = ti.atomic_add(self.cell_n[b, c], 1)
                 if slot < self.cell_cap:
@@ -382,19 +397,36 @@ class Engine:
     def _consider(self, b, i, j):
         """Insert j into i's new list if within (d_i + d_j)/2 + skin, keeping it sorted."""
         if j != i:
-            dr, _ = self._geo.displacement(self.x[b, i], self.x[b, j], self.lx[b], self.ly[b], self.offset[b])
+            ri, rj = self.x[b, i], self.x[b, j]
+            dr, k = self._geo.displacement(ri, rj, self.lx[b], self.ly[b], self.offset[b])
             reach = 0.5 * (self.diameter[b, i] + self.diameter[b, j]) + self.skin
             if dr.norm_sqr() < reach * reach:
                 n = self.nb_n[b, i]
                 if n < self.C:
+                    m = ti.round((ri[0] - rj[0] - k * self.offset[b] - dr[0]) / self.lx[b])
                     pos = n
                     while pos > 0 and self.nb_new[b, i, pos - 1] > j:
                         self.nb_new[b, i, pos] = self.nb_new[b, i, pos - 1]
+                        self.nb_k_new[b, i, pos] = self.nb_k_new[b, i, pos - 1]
+                        self.nb_m_new[b, i, pos] = self.nb_m_new[b, i, pos - 1]
                         pos -= 1
                     self.nb_new[b, i, pos] = j
+                    self.nb_k_new[b, i, pos] = ti.cast(k, ti.i8)
+                    self.nb_m_new[b, i, pos] = ti.cast(m, ti.i8)
                     self.nb_n[b, i] = n + 1
                 else:
                     ti.atomic_or(self.flags[b], FLAG_NEIGHBOUR_OVERFLOW)
+
+    @ti.func
+    def _pair(self, b, i, k, ri):
+        """r_ij through the image stored in slot k (exactly -r_ji from j's side)."""
+        j = self.nb[b, i, k]
+        kk = ti.cast(self.nb_k[b, i, k], ti.f64)
+        mm = ti.cast(self.nb_m[b, i, k], ti.f64)
+        rj = self.x[b, j]
+        dx = ((ri[0] - rj[0]) - kk * self.offset[b]) - mm * self.lx[b]
+        dy = (ri[1] - rj[1]) - kk * self.ly[b]
+        return j, ti.Vector([dx, dy]), kk
 
     @ti.func
     def _phase_lists(self):
@@ -443,119 +475,130 @@ class Engine:
                     self.xi_new[b, i, k] = h
                 for k in range(self.nb_n[b, i]):
                     self.nb[b, i, k] = self.nb_new[b, i, k]
+                    self.nb_k[b, i, k] = self.nb_k_new[b, i, k]
+                    self.nb_m[b, i, k] = self.nb_m_new[b, i, k]
                     self.xi[b, i, k] = self.xi_new[b, i, k]
 
     @ti.func
     def _law(self):
-        return ContactLaw(normal_stiffness=self.law_constants[0],
-                          tangential_stiffness=self.law_constants[1],
-                          friction=self.law_constants[2], damping_ratio=self.law_constants[3])
+        kt = self.law_constants[1]
+        compliance = 0.0
+        if kt > 0.0:
+            compliance = 1.0 / kt
+        return ContactLaw(normal_stiffness=self.law_constants[0], tangential_stiffness=kt,
+                          friction=self.law_constants[2], damping_ratio=self.law_constants[3],
+                          tangential_compliance=compliance)
 
     @ti.func
     def _phase_forces(self, advance: ti.template()):
-        """Phase 6 (per block): forces from both sides, second half kick, partial sums.
+        """Phase 6 (per grain): forces from both sides, second half kick; then block sums.
 
         ``advance``: a real step (history grows by v_t dt, velocities are kicked);
         otherwise forces are only re-evaluated at the present state.
         """
-        for b, blk in ti.ndrange(self.B, self.NB):
+        for b, i in ti.ndrange(self.B, self.N):
             if self.running[b]:
                 dt = self.time_step[None]
-                lx, ly, off = self.lx[b], self.ly[b], self.offset[b]
                 rate = self.shear_rate[b]
-                image_velocity = rate * ly
+                image_velocity = rate * self.ly[b]
                 fa = self.force_now[b]
                 law = self._law()
-                acc = ti.Vector.zero(ti.f64, NRAW)
                 ovl = 0.0
-                for i in range(blk * self.BS, ti.min((blk + 1) * self.BS, self.N)):
-                    ri = self.x[b, i]
-                    ui = self.uh[b, i]
-                    pi = self.up[b, i]
-                    wi = self.omegah[b, i]
-                    if ti.static(not advance):
-                        ui = self.u[b, i]
-                        pi = self.u[b, i]
-                        wi = self.omega[b, i]
-                    radius_i = 0.5 * self.diameter[b, i]
-                    mi = self.mass[b, i]
-                    f = ti.Vector([0.0, 0.0])
-                    tq = 0.0
-                    s = ti.Vector([0.0, 0.0, 0.0, 0.0])
-                    z = 0
-                    sl = 0
-                    for k in range(self.nb_n[b, i]):
-                        j = self.nb[b, i, k]
-                        dr, kimg = self._geo.displacement(ri, self.x[b, j], lx, ly, off)
-                        radius_j = 0.5 * self.diameter[b, j]
-                        dist2 = dr.norm_sqr()
-                        touch = radius_i + radius_j
-                        xi = self.xi[b, i, k]
-                        if dist2 < touch * touch and dist2 > 0.0:
-                            dist = ti.sqrt(dist2)
-                            n = dr / dist
-                            t = ti.Vector([-n[1], n[0]])
-                            uj = self.uh[b, j]
-                            pj = self.up[b, j]
-                            wj = self.omegah[b, j]
-                            if ti.static(not advance):
-                                uj = self.u[b, j]
-                                pj = self.u[b, j]
-                                wj = self.omega[b, j]
-                            # tangential increment: half-step velocities (midpoint rule);
-                            # normal damping: predicted full-step velocities (VV predictor)
-                            du = ui - uj
-                            du[0] -= kimg * image_velocity
-                            dp = pi - pj
-                            dp[0] -= kimg * image_velocity
-                            # lever arms to the contact point (see set_law)
-                            half = 0.5 * (touch - dist) * self.law_constants[4]
-                            arm_i = radius_i - half
-                            arm_j = radius_j - half
-                            vt = du.dot(t) - (wi * arm_i + wj * arm_j)
-                            mj = self.mass[b, j]
-                            m_eff = mi * mj / (mi + mj)
-                            step_dt = 0.0
-                            if ti.static(advance):
-                                step_dt = dt
-                            fn, ft, xi, sliding = evaluate(
-                                law, touch - dist, dp.dot(n), vt, m_eff, xi, step_dt
-                            )
-                            fij = fn * n + ft * t
-                            f += fij
-                            tq -= arm_i * ft
-                            s += ti.Vector([fij[0] * dr[0], fij[0] * dr[1], fij[1] * dr[0], fij[1] * dr[1]])
-                            z += 1
-                            sl += sliding
-                            ovl = ti.max(ovl, (touch - dist) / touch)
-                        else:
-                            xi = 0.0
+                ri = self.x[b, i]
+                ui = self.uh[b, i]
+                pi = self.up[b, i]
+                wi = self.omegah[b, i]
+                if ti.static(not advance):
+                    ui = self.u[b, i]
+                    pi = self.u[b, i]
+                    wi = self.omega[b, i]
+                radius_i = 0.5 * self.diameter[b, i]
+                mi = self.mass[b, i]
+                f = ti.Vector([0.0, 0.0])
+                tq = 0.0
+                s = ti.Vector([0.0, 0.0, 0.0, 0.0])
+                z = 0
+                sl = 0
+                for k in range(self.nb_n[b, i]):
+                    j, dr, kimg = self._pair(b, i, k, ri)
+                    radius_j = 0.5 * self.diameter[b, j]
+                    dist2 = dr.norm_sqr()
+                    touch = radius_i + radius_j
+                    xi = self.xi[b, i, k]
+                    if dist2 < touch * touch and dist2 > 0.0:
+                        dist = ti.sqrt(dist2)
+                        n = dr / dist
+                        t = ti.Vector([-n[1], n[0]])
+                        uj = self.uh[b, j]
+                        pj = self.up[b, j]
+                        wj = self.omegah[b, j]
+                        if ti.static(not advance):
+                            uj = self.u[b, j]
+                            pj = self.u[b, j]
+                            wj = self.omega[b, j]
+                        # tangential increment: half-step velocities (midpoint rule);
+                        # normal damping: predicted full-step velocities (VV predictor)
+                        du = ui - uj
+                        du[0] -= kimg * image_velocity
+                        dp = pi - pj
+                        dp[0] -= kimg * image_velocity
+                        # lever arms to the contact point (see set_law)
+                        half = 0.5 * (touch - dist) * self.law_constants[4]
+                        arm_i = radius_i - half
+                        arm_j = radius_j - half
+                        vt = du.dot(t) - (wi * arm_i + wj * arm_j)
+                        mj = self.mass[b, j]
+                        m_eff = mi * mj / (mi + mj)
+                        step_dt = 0.0
+                        if ti.static(advance):
+                            step_dt = dt
+                        fn, ft, xi, sliding = evaluate(
+                            law, touch - dist, dp.dot(n), vt, m_eff, xi, step_dt
+                        )
+                        fij = fn * n + ft * t
+                        f += fij
+                        tq -= arm_i * ft
+                        s += ti.Vector([fij[0] * dr[0], fij[0] * dr[1], fij[1] * dr[0], fij[1] * dr[1]])
+                        z += 1
+                        sl += sliding
+                        ovl = ti.max(ovl, (touch - dist) / touch)
                         if ti.static(advance):
                             self.xi[b, i, k] = xi
+                    elif xi != 0.0:  # the contact has ended: its history goes (SPEC 3)
+                        self.xi[b, i, k] = 0.0
+                if fa != 0.0:
                     th = self.theta[b, i]
                     f += fa * ti.Vector([ti.cos(th), ti.sin(th)])
-                    self.force[b, i] = f
-                    self.torque[b, i] = tq
-                    if ti.static(advance):
-                        self.u[b, i] = ui + 0.5 * dt * f / mi
-                        self.omega[b, i] = wi + 0.5 * dt * tq / self.inertia[b, i]
-                    self.contacts[b, i] = z
-                    self.sliding[b, i] = sl
-                    zeta = 0.0
-                    if z > 0:
-                        zeta = sl / z
-                    self.delta_z[b, i] = 3.0 + zeta - z
-                    # non-affine-frame velocity w = u - gamma_dot y x (v_cm removed in phase 7)
-                    w = self.u[b, i]
-                    w[0] -= rate * ri[1]
-                    acc += ti.Vector([
-                        s[0], s[1], s[2], s[3], ti.cast(z, ti.f64), ti.cast(sl, ti.f64), mi * w[0], mi * w[1],
-                        mi * w[0] * w[0], mi * w[0] * w[1], mi * w[1] * w[1],
-                        self.inertia[b, i] * self.omega[b, i] ** 2,
-                    ])
+                self.force[b, i] = f
+                self.torque[b, i] = tq
+                if ti.static(advance):
+                    self.u[b, i] = ui + 0.5 * dt * f / mi
+                    self.omega[b, i] = wi + 0.5 * dt * tq / self.inertia[b, i]
+                self.contacts[b, i] = z
+                self.sliding[b, i] = sl
+                zeta = 0.0
+                if z > 0:
+                    zeta = sl / z
+                self.delta_z[b, i] = 3.0 + zeta - z
+                # non-affine-frame velocity w = u - gamma_dot y x (v_cm removed in phase 7)
+                w = self.u[b, i]
+                w[0] -= rate * ri[1]
+                contrib = ti.Vector([
+                    s[0], s[1], s[2], s[3], ti.cast(z, ti.f64), ti.cast(sl, ti.f64),
+                    mi * w[0], mi * w[1], mi * w[0] * w[0], mi * w[0] * w[1], mi * w[1] * w[1],
+                    self.inertia[b, i] * self.omega[b, i] ** 2,
+                ])
                 for q in ti.static(range(NRAW)):
-                    self.partial[b, blk, q] = acc[q]
-                self.max_overlap[b, blk] = ovl
+                    self.raw[b, i, q] = contrib[q]
+                if ovl > 0.0:
+                    ti.atomic_max(self.max_overlap[b], ovl)
+        # fixed-order partial sums per block of grains (deterministic for any thread count)
+        for b, blk, q in ti.ndrange(self.B, self.NB, NRAW):
+            if self.running[b]:
+                acc = 0.0
+                for i in range(blk * self.BS, ti.min((blk + 1) * self.BS, self.N)):
+                    acc += self.raw[b, i, q]
+                self.partial[b, blk, q] = acc
 
     @ti.func
     def _phase_totals(self):
@@ -631,7 +674,6 @@ class Engine:
             self.hist_v[b, k] = 0
         for b, blk in ti.ndrange(self.B, self.NB):
             energy = 0.0
-            lx, ly, off = self.lx[b], self.ly[b], self.offset[b]
             rate = self.shear_rate[b]
             vcm = ti.Vector([self.inst[b, Q.velocity_cm_x], self.inst[b, Q.velocity_cm_y]])
             two_pi = 2.0 * math.pi
@@ -649,8 +691,7 @@ class Engine:
                     ti.atomic_add(self.hist_v[b, kv], 1)
                 # elastic energy, half of each contact from each side
                 for k in range(self.nb_n[b, i]):
-                    j = self.nb[b, i, k]
-                    dr, _ = self._geo.displacement(self.x[b, i], self.x[b, j], lx, ly, off)
+                    j, dr, _ = self._pair(b, i, k, self.x[b, i])
                     ov = 0.5 * (self.diameter[b, i] + self.diameter[b, j]) - dr.norm()
                     if ov > 0.0:
                         energy += 0.25 * self.law_constants[0] * ov * ov
@@ -692,4 +733,4 @@ class Engine:
         return self.obs_partial.to_numpy()[:, :, 0].sum(axis=1)
 
     def max_overlap_fraction(self) -> np.ndarray:
-        return self.max_overlap.to_numpy().max(axis=1)
+        return self.max_overlap.to_numpy()

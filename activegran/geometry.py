@@ -74,12 +74,14 @@ def taichi_funcs():
 
         @ti.func
         def ti_displacement(ri, rj, lx, ly, offset):
+            # floor(t + 1/2) rather than round(t): the same away from half-integers (pairs at
+            # half a box apart are never neighbours) and one instruction instead of a call
             dx = ri[0] - rj[0]
             dy = ri[1] - rj[1]
-            k = ti.round(dy / ly)
+            k = ti.floor(dy / ly + 0.5)
             dy -= k * ly
             dx -= k * offset
-            dx -= lx * ti.round(dx / lx)
+            dx -= lx * ti.floor(dx / lx + 0.5)
             return ti.Vector([dx, dy]), k
 
         @ti.func

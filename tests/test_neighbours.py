@@ -1,0 +1,63 @@
+"""The cell-grid Verlet list equals an O(N^2) brute force on sheared boxes (SPEC 4)."""
+
+import numpy as np
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from activegran import geometry
+from tests.conftest import make_engine
+
+N = 48
+SKIN = 0.3
+
+
+def brute_force(x, d, lx, ly, offset):
+    pairs = set()
+    for i in range(len(x)):
+        dr, _ = geometry.displacement(x[i], x, lx, ly, offset)
+        reach = 0.5 * (d[i] + d) + SKIN
+        for j in np.nonzero(np.sum(dr**2, axis=1) < reach**2)[0]:
+            if j != i:
+                pairs.add((i, int(j)))
+    return pairs
+
+
+def listed(e, b=0):
+    nb, cnt = e.nb.to_numpy()[b], e.nb_n.to_numpy()[b]
+    return {(i, int(nb[i, k])) for i in range(len(cnt)) for k in range(cnt[i])}
+
+
+@settings(max_examples=20, deadline=None)
+@given(
+    lx=st.floats(5.0, 12.0), ly=st.floats(5.0, 12.0), frac=st.floats(-0.5, 0.5),
+    seed=st.integers(0, 2**31 - 1),
+)
+def test_grid_equals_brute_force(lx, ly, frac, seed):
+    rng = np.random.default_rng(seed)
+    x = rng.uniform([-lx / 2, -ly / 2], [lx / 2, ly / 2], size=(N, 2))
+    # crowd some grains at the sheared edges so that pairs across the image are common
+    x[:8, 1] = rng.uniform(ly / 2 - 0.6, ly / 2, 8)
+    x[8:16, 1] = rng.uniform(-ly / 2, -ly / 2 + 0.6, 8)
+    d = rng.uniform(0.8, 1.2, N)
+    offset = frac * lx
+    e = make_engine(x, np.zeros((N, 2)), d, (lx, ly), offset=offset, skin=SKIN, capacity=48)
+    expected = brute_force(x, d, lx, ly, offset)
+    assert listed(e) == expected
+    # lists are sorted by partner index and symmetric
+    nb, cnt = e.nb.to_numpy()[0], e.nb_n.to_numpy()[0]
+    for i in range(N):
+        assert list(nb[i, : cnt[i]]) == sorted(nb[i, : cnt[i]])
+    assert all((j, i) in expected for i, j in expected)
+    # some pairs really go through the Lees-Edwards image
+    crossing = [p for p in expected if abs(x[p[0], 1] - x[p[1], 1]) > ly / 2]
+    assert crossing or len(expected) == 0
+
+
+def test_small_cell_uses_every_cell_once():
+    """Boxes under three cells wide fall back to all cells; still no duplicate partners."""
+    rng = np.random.default_rng(3)
+    lx, ly = 3.5, 3.5
+    x = rng.uniform(-1.75, 1.75, size=(N, 2))[:6]
+    d = np.full(6, 0.9)
+    e = make_engine(x, np.zeros((6, 2)), d, (lx, ly), offset=1.1, skin=SKIN)
+    assert listed(e) == brute_force(x, d, lx, ly, 1.1)

@@ -1,0 +1,108 @@
+"""Whole runs: barostat, batching, the CLI and the run file (SPEC 4, 6; issue 2)."""
+
+import numpy as np
+import pytest
+
+from activegran import config, io
+from activegran.cli import main
+from activegran.simulation import SUMMARY_KEYS, Simulation
+
+SMALL = {"system.particles": 64, "preparation.duration": 8.0, "run.observable_interval": 0.01}
+
+
+def small(**over):
+    d = dict(SMALL)
+    d.update(over)
+    return config.load(overrides=d)
+
+
+def test_barostat_holds_pressure_and_is_stable():
+    """sigma_yy -> P within 2 % (time average) at I = 0.01 and 0.3; stable at A = 1."""
+    cfgs = [
+        small(**{"flow.inertial_number": 0.01, "run.strain": 0.6, "run.transient_strain": 0.2}),
+        small(**{"flow.inertial_number": 0.3, "run.strain": 15.0, "run.transient_strain": 3.0}),
+        small(**{"flow.inertial_number": 0.1, "flow.activity": 1.0, "run.strain": 3.0,
+                 "run.transient_strain": 1.0}),
+    ]
+    sim = Simulation(cfgs)
+    out = sim.run()
+    assert out[0]["sigma_yy"] == pytest.approx(1.0, abs=0.02)
+    assert out[1]["sigma_yy"] == pytest.approx(1.0, abs=0.02)
+    # active: finite, box neither collapsed nor exploded, pressure held on average
+    act = out[2]
+    assert np.isfinite(act["mu"]) and 0.3 < act["phi"] < 0.9
+    assert act["sigma_yy"] == pytest.approx(1.0, abs=0.05)
+
+
+def test_batch_equals_single_runs_and_does_not_leak():
+    a = small(**{"run.strain": 0.3, "run.transient_strain": 0.1, "preparation.duration": 2.0})
+    b = a.replace(flow__inertial_number=0.05, flow__activity=0.5, system__seed=7)
+    batch = Simulation([a, b, a])
+    batch.run()
+    singles = []
+    for cfg in (a, b):
+        s = Simulation(cfg)
+        s.run()
+        singles.append(s)
+    for k, single in ((0, singles[0]), (1, singles[1]), (2, singles[0])):
+        for name in ("x", "u", "theta", "omega"):
+            np.testing.assert_array_equal(getattr(batch.engine, name).to_numpy()[k],
+                                          getattr(single.engine, name).to_numpy()[0])
+
+
+def test_cli_run_writes_complete_file(tmp_path, capsys):
+    out = tmp_path / "tiny.h5"
+    rc = main(["run", "-N", "40", "--strain", "0.4", "--transient", "0.1", "-I", "0.1",
+               "--set", "preparation.duration=2", "--set", "run.frame_interval=0.2",
+               "-q", "-o", str(out)])
+    assert rc == 0
+    text = capsys.readouterr().out
+    assert "mu" in text and "phi" in text
+    summary = io.read_summary(out)
+    for key in SUMMARY_KEYS:
+        assert key in summary, key
+        assert np.isfinite(summary[key]), key
+    for key in ("mu_err", "phi_err", "coordination_err", "delta_z_err"):
+        assert key in summary
+    with io.open_run(out) as f:
+        assert f.attrs["status"] == "complete"
+        assert f["particles/grains/position/value"].shape[1:] == (40, 2)
+        assert f["particles/grains/position/value"].shape[0] >= 3
+        assert f["particles/grains/box/edges/value"].shape[1:] == (2, 2)
+        assert "kymograph" in f["observables"]
+        cfg_text = f["parameters/config"][()].decode()
+    assert config.from_dict(__import__("tomllib").loads(cfg_text)).system.particles == 40
+    frame = io.read_frame(out, -1)
+    assert frame.n == 40 and frame.box.lx > 0
+    assert main(["info", str(out)]) == 0
+    assert "complete" in capsys.readouterr().out
+
+
+@pytest.mark.parametrize("args, word", [
+    (["run", "-N", "1"], "system.particles"),
+    (["run", "-I", "0"], "flow.inertial_number"),
+    (["run", "-I", "2"], "flow.inertial_number"),
+    (["run", "-A", "-1"], "flow.activity"),
+    (["run", "--set", "contact.friction=-1"], "contact.friction"),
+    (["run", "--set", "contact.restitution=0"], "contact.restitution"),
+    (["run", "--set", "contact.restitution=1.5"], "contact.restitution"),
+    (["run", "--set", "nope.key=1"], "nope.key"),
+    (["run", "--set", "flow.bogus=1"], "flow.bogus"),
+    (["run", "--set", "system.particles=abc"], "system.particles"),
+])
+def test_bad_input_is_one_line_exit_2(args, word, capsys):
+    assert main(args) == 2
+    err = capsys.readouterr().err.strip()
+    assert word in err and len(err.splitlines()) == 1
+
+
+def test_config_round_trip_and_file_errors(tmp_path):
+    cfg = config.load(overrides=["flow.activity=0.4", "run.strain=7"])
+    p = tmp_path / "c.toml"
+    p.write_text(cfg.to_toml())
+    assert config.load(p) == cfg
+    p.write_text("[flow\n")
+    with pytest.raises(config.ConfigError, match="not valid TOML"):
+        config.load(p)
+    with pytest.raises(config.ConfigError, match="does not exist"):
+        config.load(tmp_path / "missing.toml")
