@@ -144,8 +144,11 @@ class Config:
 SECTIONS = {f.name: f.type for f in dataclasses.fields(Config)}
 _SECTION_CLASSES = {f.name: f.default_factory for f in dataclasses.fields(Config)}
 
-# Keys that may differ between systems advanced together (SPEC: one launch, B systems).
-PER_SYSTEM_KEYS = ("flow.inertial_number", "flow.activity", "system.seed")
+# Systems advanced together (one launch, B systems) must agree on these keys; everything
+# else (I, A, seed, onset, barostat, locostat, run length and output intervals) may differ.
+SHARED_SECTIONS = ("contact", "engine", "preparation")
+SHARED_KEYS = ("system.particles", "system.diameter_min", "system.diameter_max",
+               "system.density", "flow.pressure", "run.time_step_fraction")
 
 
 def _check_value(where: str, f: dataclasses.Field, value):

@@ -202,7 +202,7 @@ class Engine:
         self.max_overlap = ti.field(f64, shape=B)  # largest overlap delta [d] (atomic max)
         self.max_disp2 = ti.field(f64, shape=B)    # largest |disp|^2 since the build
         # reductions
-        self.raw = ti.field(f64, shape=(B, N, self.nraw))      # per-grain contributions
+        self.raw = ti.field(f64, shape=(B, self.nraw, N))      # per-grain contributions
         self.partial = ti.field(f64, shape=(B, self.NB, self.nraw))
         self.inst = ti.field(f64, shape=(B, self.nq))
         self.acc = ti.field(f64, shape=(B, self.nq))
@@ -589,7 +589,7 @@ class Engine:
                     self.inertia[b, i] * self.omega[b, i] ** 2,
                 ])
                 for q in ti.static(range(NRAW)):
-                    self.raw[b, i, q] = contrib[q]
+                    self.raw[b, q, i] = contrib[q]
                 if ovl > 0.0:
                     ti.atomic_max(self.max_overlap[b], ovl)
         # fixed-order partial sums per block of grains (deterministic for any thread count)
@@ -597,7 +597,7 @@ class Engine:
             if self.running[b]:
                 acc = 0.0
                 for i in range(blk * self.BS, ti.min((blk + 1) * self.BS, self.N)):
-                    acc += self.raw[b, i, q]
+                    acc += self.raw[b, q, i]
                 self.partial[b, blk, q] = acc
 
     @ti.func

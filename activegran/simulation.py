@@ -1,7 +1,7 @@
 """The simulation loop: configs in, run files and steady-state summaries out.
 
 ``Simulation(config)`` or ``Simulation([cfg_a, cfg_b, ...])`` advances B systems
-in the same kernel launches (they may differ only in ``PER_SYSTEM_KEYS``).
+in the same kernel launches (they must agree on ``config.SHARED_KEYS``).
 ``run()`` does, in order:
 
 1. preparation (SPEC 4b): the random gas is compressed isotropically to ``P``
@@ -25,8 +25,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from . import backend, stats, units
-from .config import PER_SYSTEM_KEYS, Config, to_dict
+from . import backend, geometry, stats, units
+from .config import SHARED_KEYS, SHARED_SECTIONS, Config, to_dict
 from .frame import Box, Frame
 from .preparation import initial_state
 
@@ -49,14 +49,15 @@ def _flat(cfg: Config) -> dict:
 
 
 def check_batch(configs) -> None:
-    """Systems advanced together may differ only in the per-system keys."""
+    """Systems advanced together must agree on the shared keys (grains, contact law, numerics)."""
     base = _flat(configs[0])
     for n, cfg in enumerate(configs[1:], start=1):
         for key, value in _flat(cfg).items():
-            if key not in PER_SYSTEM_KEYS and value != base[key]:
+            shared = key in SHARED_KEYS or key.split(".")[0] in SHARED_SECTIONS
+            if shared and value != base[key]:
                 raise ValueError(
                     f"system {n} differs from system 0 in {key} ({value!r} vs {base[key]!r}): "
-                    f"only {', '.join(PER_SYSTEM_KEYS)} may differ within one batch"
+                    f"systems of one batch share the grains, contact law and numerics"
                 )
 
 
@@ -401,10 +402,13 @@ class Simulation:
         """The present state of system b as a plain-numpy :class:`Frame`."""
         e = self.engine
         sl = lambda name: getattr(e, name).to_numpy()[b]  # noqa: E731
+        box = Box(float(e.lx[b]), float(e.ly[b]), float(e.offset[b]))
+        # the engine wraps at neighbour builds only: wrap here (with the velocity jump)
+        position, velocity = geometry.wrap(sl("x"), sl("u"), box.lx, box.ly, box.offset,
+                                           float(e.shear_rate[b]) * box.ly)
         return Frame(
-            position=sl("x"), diameter=sl("diameter"),
-            box=Box(float(e.lx[b]), float(e.ly[b]), float(e.offset[b])),
-            delta_z=sl("delta_z"), theta=sl("theta"), velocity=sl("u"),
+            position=position, diameter=sl("diameter"), box=box,
+            delta_z=sl("delta_z"), theta=sl("theta"), velocity=velocity,
             time=float(e.time[b]), strain=float(e.strain[b]), step=int(e.steps[b]),
         )
 
