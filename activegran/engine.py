@@ -110,7 +110,13 @@ class Engine:
         self.B, self.N = B, N
         self.C = int(neighbour_capacity)
         if block_size is None:
-            block_size = 64 if backend.current_arch() == "cpu" else 8
+            # Taichi's CPU backend runs a loop of fewer than ~1000 iterations on one thread:
+            # keep B * N / block_size >= 2048 so that the per-block loops run in parallel,
+            # and blocks as large as that allows (fewer partial sums to add in phase 7).
+            if backend.current_arch() == "cpu":
+                block_size = max(1, (B * N) // 2048)
+            else:
+                block_size = 32
         self.BS = int(block_size)
         self.NB = (N + self.BS - 1) // self.BS
         self.dt = float(time_step)
@@ -202,7 +208,6 @@ class Engine:
         self.max_overlap = ti.field(f64, shape=B)  # largest overlap delta [d] (atomic max)
         self.max_disp2 = ti.field(f64, shape=B)    # largest |disp|^2 since the build
         # reductions
-        self.raw = ti.field(f64, shape=(B, self.nraw, N))      # per-grain contributions
         self.partial = ti.field(f64, shape=(B, self.NB, self.nraw))
         self.inst = ti.field(f64, shape=(B, self.nq))
         self.acc = ti.field(f64, shape=(B, self.nq))
@@ -496,7 +501,7 @@ class Engine:
         ``advance``: a real step (history grows by v_t dt, velocities are kicked);
         otherwise forces are only re-evaluated at the present state.
         """
-        for b, i in ti.ndrange(self.B, self.N):
+        for b, blk in ti.ndrange(self.B, self.NB):
             if self.running[b]:
                 dt = self.time_step[None]
                 rate = self.shear_rate[b]
@@ -504,101 +509,99 @@ class Engine:
                 fa = self.force_now[b]
                 law = self._law()
                 ovl = 0.0
-                ri = self.x[b, i]
-                ui = self.uh[b, i]
-                pi = self.up[b, i]
-                wi = self.omegah[b, i]
-                if ti.static(not advance):
-                    ui = self.u[b, i]
-                    pi = self.u[b, i]
-                    wi = self.omega[b, i]
-                radius_i = 0.5 * self.diameter[b, i]
-                mi = self.mass[b, i]
-                f = ti.Vector([0.0, 0.0])
-                tq = 0.0
-                s = ti.Vector([0.0, 0.0, 0.0, 0.0])
-                z = 0
-                sl = 0
-                for k in range(self.nb_n[b, i]):
-                    j, dr, kimg = self._pair(b, i, k, ri)
-                    radius_j = 0.5 * self.diameter[b, j]
-                    dist2 = dr.norm_sqr()
-                    touch = radius_i + radius_j
-                    xi = self.xi[b, i, k]
-                    if dist2 < touch * touch and dist2 > 0.0:
-                        dist = ti.sqrt(dist2)
-                        n = dr / dist
-                        t = ti.Vector([-n[1], n[0]])
-                        uj = self.uh[b, j]
-                        pj = self.up[b, j]
-                        wj = self.omegah[b, j]
-                        if ti.static(not advance):
-                            uj = self.u[b, j]
-                            pj = self.u[b, j]
-                            wj = self.omega[b, j]
-                        # tangential increment: half-step velocities (midpoint rule);
-                        # normal damping: predicted full-step velocities (VV predictor)
-                        du = ui - uj
-                        du[0] -= kimg * image_velocity
-                        dp = pi - pj
-                        dp[0] -= kimg * image_velocity
-                        # lever arms to the contact point (see set_law)
-                        half = 0.5 * (touch - dist) * self.law_constants[4]
-                        arm_i = radius_i - half
-                        arm_j = radius_j - half
-                        vt = du.dot(t) - (wi * arm_i + wj * arm_j)
-                        mj = self.mass[b, j]
-                        m_eff = mi * mj / (mi + mj)
-                        step_dt = 0.0
-                        if ti.static(advance):
-                            step_dt = dt
-                        fn, ft, xi, sliding = evaluate(
-                            law, touch - dist, dp.dot(n), vt, m_eff, xi, step_dt
-                        )
-                        fij = fn * n + ft * t
-                        f += fij
-                        tq -= arm_i * ft
-                        s += ti.Vector([fij[0] * dr[0], fij[0] * dr[1], fij[1] * dr[0], fij[1] * dr[1]])
-                        z += 1
-                        sl += sliding
-                        ovl = ti.max(ovl, (touch - dist) / touch)
-                        if ti.static(advance):
-                            self.xi[b, i, k] = xi
-                    elif xi != 0.0:  # the contact has ended: its history goes (SPEC 3)
-                        self.xi[b, i, k] = 0.0
-                if fa != 0.0:
-                    th = self.theta[b, i]
-                    f += fa * ti.Vector([ti.cos(th), ti.sin(th)])
-                self.force[b, i] = f
-                self.torque[b, i] = tq
-                if ti.static(advance):
-                    self.u[b, i] = ui + 0.5 * dt * f / mi
-                    self.omega[b, i] = wi + 0.5 * dt * tq / self.inertia[b, i]
-                self.contacts[b, i] = z
-                self.sliding[b, i] = sl
-                zeta = 0.0
-                if z > 0:
-                    zeta = sl / z
-                self.delta_z[b, i] = 3.0 + zeta - z
-                # non-affine-frame velocity w = u - gamma_dot y x (v_cm removed in phase 7)
-                w = self.u[b, i]
-                w[0] -= rate * ri[1]
-                contrib = ti.Vector([
-                    s[0], s[1], s[2], s[3], ti.cast(z, ti.f64), ti.cast(sl, ti.f64),
-                    mi * w[0], mi * w[1], mi * w[0] * w[0], mi * w[0] * w[1], mi * w[1] * w[1],
-                    self.inertia[b, i] * self.omega[b, i] ** 2,
-                ])
+                acc = ti.Vector.zero(ti.f64, NRAW)
+                for i in range(blk * self.BS, ti.min((blk + 1) * self.BS, self.N)):
+                    ri = self.x[b, i]
+                    ui = self.uh[b, i]
+                    pi = self.up[b, i]
+                    wi = self.omegah[b, i]
+                    if ti.static(not advance):
+                        ui = self.u[b, i]
+                        pi = self.u[b, i]
+                        wi = self.omega[b, i]
+                    radius_i = 0.5 * self.diameter[b, i]
+                    mi = self.mass[b, i]
+                    f = ti.Vector([0.0, 0.0])
+                    tq = 0.0
+                    s = ti.Vector([0.0, 0.0, 0.0, 0.0])
+                    z = 0
+                    sl = 0
+                    for k in range(self.nb_n[b, i]):
+                        j, dr, kimg = self._pair(b, i, k, ri)
+                        radius_j = 0.5 * self.diameter[b, j]
+                        dist2 = dr.norm_sqr()
+                        touch = radius_i + radius_j
+                        xi = self.xi[b, i, k]
+                        if dist2 < touch * touch and dist2 > 0.0:
+                            inv_dist = 1.0 / ti.sqrt(dist2)
+                            dist = dist2 * inv_dist
+                            n = dr * inv_dist
+                            t = ti.Vector([-n[1], n[0]])
+                            uj = self.uh[b, j]
+                            pj = self.up[b, j]
+                            wj = self.omegah[b, j]
+                            if ti.static(not advance):
+                                uj = self.u[b, j]
+                                pj = self.u[b, j]
+                                wj = self.omega[b, j]
+                            # tangential increment: half-step velocities (midpoint rule);
+                            # normal damping: predicted full-step velocities (VV predictor)
+                            du = ui - uj
+                            du[0] -= kimg * image_velocity
+                            dp = pi - pj
+                            dp[0] -= kimg * image_velocity
+                            # lever arms to the contact point (see set_law)
+                            half = 0.5 * (touch - dist) * self.law_constants[4]
+                            arm_i = radius_i - half
+                            arm_j = radius_j - half
+                            vt = du.dot(t) - (wi * arm_i + wj * arm_j)
+                            mj = self.mass[b, j]
+                            m_eff = mi * mj / (mi + mj)
+                            step_dt = 0.0
+                            if ti.static(advance):
+                                step_dt = dt
+                            fn, ft, xi, sliding = evaluate(
+                                law, touch - dist, dp.dot(n), vt, m_eff, xi, step_dt
+                            )
+                            fij = fn * n + ft * t
+                            f += fij
+                            tq -= arm_i * ft
+                            s += ti.Vector([fij[0] * dr[0], fij[0] * dr[1],
+                                            fij[1] * dr[0], fij[1] * dr[1]])
+                            z += 1
+                            sl += sliding
+                            ovl = ti.max(ovl, touch - dist)
+                            if ti.static(advance):
+                                self.xi[b, i, k] = xi
+                        elif xi != 0.0:  # the contact has ended: its history goes (SPEC 3)
+                            self.xi[b, i, k] = 0.0
+                    if fa != 0.0:
+                        th = self.theta[b, i]
+                        f += fa * ti.Vector([ti.cos(th), ti.sin(th)])
+                    self.force[b, i] = f
+                    self.torque[b, i] = tq
+                    if ti.static(advance):
+                        self.u[b, i] = ui + 0.5 * dt * f / mi
+                        self.omega[b, i] = wi + 0.5 * dt * tq / self.inertia[b, i]
+                    self.contacts[b, i] = z
+                    self.sliding[b, i] = sl
+                    zeta = 0.0
+                    if z > 0:
+                        zeta = sl / z
+                    self.delta_z[b, i] = 3.0 + zeta - z
+                    # non-affine-frame velocity w = u - gamma_dot y x (v_cm removed in phase 7)
+                    w = self.u[b, i]
+                    w[0] -= rate * ri[1]
+                    contrib = ti.Vector([
+                        s[0], s[1], s[2], s[3], ti.cast(z, ti.f64), ti.cast(sl, ti.f64),
+                        mi * w[0], mi * w[1], mi * w[0] * w[0], mi * w[0] * w[1], mi * w[1] * w[1],
+                        self.inertia[b, i] * self.omega[b, i] ** 2,
+                    ])
+                    acc += contrib
                 for q in ti.static(range(NRAW)):
-                    self.raw[b, q, i] = contrib[q]
+                    self.partial[b, blk, q] = acc[q]
                 if ovl > 0.0:
                     ti.atomic_max(self.max_overlap[b], ovl)
-        # fixed-order partial sums per block of grains (deterministic for any thread count)
-        for b, blk, q in ti.ndrange(self.B, self.NB, NRAW):
-            if self.running[b]:
-                acc = 0.0
-                for i in range(blk * self.BS, ti.min((blk + 1) * self.BS, self.N)):
-                    acc += self.raw[b, q, i]
-                self.partial[b, blk, q] = acc
 
     @ti.func
     def _phase_totals(self):
