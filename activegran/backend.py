@@ -40,8 +40,17 @@ def init(arch: str = "cpu", threads: int | None = None, debug: bool = False):
         import taichi as ti
     except ImportError as exc:  # pragma: no cover - taichi is a hard dependency
         raise BackendError("taichi is not installed: pip install 'taichi==1.7.4'") from exc
-    kwargs = dict(default_fp=ti.f64, default_ip=ti.i32, offline_cache=True, debug=debug,
+    # The offline cache of compiled kernels is shared by every process of the user.  Its
+    # size-based cleaning deletes entries that another running process may be loading
+    # (seen here as segfaults inside Taichi when sweeps, tests and runs overlap), so it is
+    # never cleaned automatically; ACTIVEGRAN_CACHE_DIR gives a process a cache of its own
+    # and ACTIVEGRAN_OFFLINE_CACHE=0 turns it off.
+    kwargs = dict(default_fp=ti.f64, default_ip=ti.i32, debug=debug,
+                  offline_cache=os.environ.get("ACTIVEGRAN_OFFLINE_CACHE", "1") != "0",
+                  offline_cache_cleaning_policy="never",
                   kernel_profiler=bool(os.environ.get("ACTIVEGRAN_PROFILE")))
+    if os.environ.get("ACTIVEGRAN_CACHE_DIR"):
+        kwargs["offline_cache_file_path"] = os.environ["ACTIVEGRAN_CACHE_DIR"]
     if arch == "cpu":
         if threads:
             kwargs["cpu_max_num_threads"] = int(threads)
