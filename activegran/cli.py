@@ -44,6 +44,13 @@ def _parser() -> argparse.ArgumentParser:
     b.add_argument("--arch", choices=("cpu", "cuda"), default="cpu")
     b.add_argument("--threads", type=int, default=0, help="CPU threads (0: all)")
 
+    from .demo import add_demo_parser
+    from .render.commands import add_render_parser
+
+    add_render_parser(sub)
+    add_demo_parser(sub)
+    _add_optional(sub)
+
     i = sub.add_parser("info", help="one line about a run file")
     i.add_argument("run_file")
 
@@ -51,6 +58,16 @@ def _parser() -> argparse.ArgumentParser:
     c.add_argument("config", nargs="?", help="print this file's effective config instead")
     c.add_argument("--set", action="append", default=[], metavar="SECTION.KEY=VALUE")
     return p
+
+
+def _add_optional(sub):
+    """Sub-commands of modules that may be absent from a trimmed install (sweep, analyze)."""
+    try:
+        from .sweep import add_analyze_parser, add_sweep_parser
+    except ImportError:
+        return
+    add_sweep_parser(sub)
+    add_analyze_parser(sub)
 
 
 def _run(args) -> int:
@@ -154,7 +171,10 @@ def main(argv=None) -> int:
             return _info(args)
         if args.command == "config":
             return _config(args)
-    except (ConfigError, UsageError, RunFileError, BackendError, SimulationError) as exc:
+        if getattr(args, "handler", None) is not None:  # render, demo, sweep, analyze
+            return args.handler(args)
+    except (ConfigError, UsageError, RunFileError, BackendError, SimulationError,
+            ValueError, OSError) as exc:
         print(f"activegran: {exc}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:

@@ -185,7 +185,6 @@ class Engine:
         self.lx = ti.field(f64, shape=B)
         self.ly = ti.field(f64, shape=B)
         self.offset = ti.field(f64, shape=B)          # wrapped into [-lx/2, lx/2)
-        self.offset_total = ti.field(f64, shape=B)    # unwrapped: sum of gamma_dot L_y dt
         self.scale = ti.Vector.field(2, f64, shape=B)  # box rescale of this step
         self.strain = ti.field(f64, shape=B)
         self.time = ti.field(f64, shape=B)
@@ -198,7 +197,6 @@ class Engine:
         # neighbour bookkeeping
         self.need_rebuild = ti.field(i32, shape=B)
         self.rebuilds = ti.field(ti.i64, shape=B)
-        self.build_offset = ti.field(f64, shape=B)
         self.build_strain = ti.field(f64, shape=B)
         self.build_lx = ti.field(f64, shape=B)
         self.build_ly = ti.field(f64, shape=B)
@@ -231,14 +229,6 @@ class Engine:
             self.law_constants[k] = float(v)
 
     # ------------------------------------------------------------------ host side
-    def load_state(self, b: int, state: dict):
-        """Copy one system's arrays (numpy) into the fields; see :meth:`state`."""
-        for name in ("x", "u", "theta", "omega", "diameter", "mass", "inertia"):
-            field = getattr(self, name)
-            arr = field.to_numpy()
-            arr[b] = state[name]
-            field.from_numpy(arr)
-
     def set_box(self, b: int, lx: float, ly: float, offset: float = 0.0):
         self.lx[b], self.ly[b], self.offset[b] = lx, ly, offset
 
@@ -247,9 +237,6 @@ class Engine:
         baro_total, loco_time, mode, running."""
         for key, value in kw.items():
             getattr(self, key)[b] = value
-
-    def array(self, name: str) -> np.ndarray:
-        return getattr(self, name).to_numpy()
 
     def instant(self) -> np.ndarray:
         return self.inst.to_numpy()
@@ -292,9 +279,7 @@ class Engine:
                 self.ly[b] *= sy
                 self.offset[b] *= sx
                 if self.mode[b] == MODE_SHEAR:
-                    shift = rate * self.ly[b] * dt
-                    self.offset_total[b] += shift
-                    off = self.offset[b] + shift
+                    off = self.offset[b] + rate * self.ly[b] * dt
                     self.offset[b] = off - self.lx[b] * ti.floor(off / self.lx[b] + 0.5)
                     self.strain[b] += rate * dt
                     f = self.force_target[b]
@@ -358,7 +343,6 @@ class Engine:
                     self.need_rebuild[b] = 1
                     self.max_disp2[b] = 0.0
                     self.rebuilds[b] += 1
-                    self.build_offset[b] = self.offset_total[b]
                     self.build_strain[b] = self.strain[b]
                     self.build_lx[b] = self.lx[b]
                     self.build_ly[b] = self.ly[b]
@@ -726,9 +710,7 @@ class Engine:
     def start_clock(self, b: ti.i32):
         self.strain[b] = 0.0
         self.time[b] = 0.0
-        self.offset_total[b] = 0.0
         self.offset[b] = 0.0
-        self.build_offset[b] = 0.0
         self.build_strain[b] = 0.0
         self.drift[b] = ti.Vector([0.0, 0.0])
 

@@ -203,13 +203,12 @@ def read_frame(path, index: int = -1) -> Frame:
         if "position" not in g or g["position/value"].shape[0] == 0:
             raise RunFileError(f"{path} holds no frames")
         count = g["position/value"].shape[0]
+        if not -count <= index < count:
+            raise RunFileError(f"{path} has {count} frames: frame {index} does not exist")
         k = index % count
         edges = g["box/edges/value"][min(k, g["box/edges/value"].shape[0] - 1)]
-        strain = float("nan")
-        if "strain" in f["observables"]:
-            t_obs = f["observables/strain/time"][:]
-            if len(t_obs):
-                strain = float(np.interp(g["position/time"][k], t_obs, f["observables/strain/value"][:]))
+        # the shear rate is fixed per run: strain = gamma_dot * time since the onset
+        strain = float(f["parameters"].attrs.get("shear_rate", np.nan)) * float(g["position/time"][k])
         return Frame(
             position=g["position/value"][k],
             diameter=g["diameter"][:],
