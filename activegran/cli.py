@@ -1,4 +1,4 @@
-"""Command line: ``activegran run | bench | render | info | config``.
+"""Command line: ``activegran run | bench | render | demo | sweep | analyze | info | config``.
 
 Every user error ends in one line on stderr and exit code 2.
 """
@@ -46,10 +46,12 @@ def _parser() -> argparse.ArgumentParser:
 
     from .demo import add_demo_parser
     from .render.commands import add_render_parser
+    from .sweep import add_analyze_parser, add_sweep_parser
 
     add_render_parser(sub)
     add_demo_parser(sub)
-    _add_optional(sub)
+    add_sweep_parser(sub)
+    add_analyze_parser(sub)
 
     i = sub.add_parser("info", help="one line about a run file")
     i.add_argument("run_file")
@@ -58,16 +60,6 @@ def _parser() -> argparse.ArgumentParser:
     c.add_argument("config", nargs="?", help="print this file's effective config instead")
     c.add_argument("--set", action="append", default=[], metavar="SECTION.KEY=VALUE")
     return p
-
-
-def _add_optional(sub):
-    """Sub-commands of modules that may be absent from a trimmed install (sweep, analyze)."""
-    try:
-        from .sweep import add_analyze_parser, add_sweep_parser
-    except ImportError:
-        return
-    add_sweep_parser(sub)
-    add_analyze_parser(sub)
 
 
 def _run(args) -> int:

@@ -1,0 +1,225 @@
+"""Where sweep groups run: worker processes on this machine, or a Slurm job array.
+
+An executor takes a picklable function and a list of argument tuples (one per
+task: here, one group of sweep points advanced as one batched Simulation) and
+yields ``(task_index, result, error)`` as tasks finish, in any order; ``error``
+is a one-line string (and ``result`` None) when the task raised or its worker
+died.  :meth:`close` stops what has not started yet.
+
+- :class:`LocalExecutor`: ``concurrent.futures.ProcessPoolExecutor`` with the
+  *spawn* start method (Taichi state does not survive ``fork``) and a fresh
+  process per task, so every task initialises Taichi itself.
+- :class:`SlurmExecutor`: a submitit job array (``map_array``); submitit is the
+  optional extra ``activegran[slurm]`` and is imported only here, lazily.
+
+No Taichi here.
+"""
+
+from __future__ import annotations
+
+import logging
+import multiprocessing
+import os
+import shutil
+import subprocess
+import time
+from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+from concurrent.futures.process import BrokenProcessPool
+from dataclasses import dataclass
+from pathlib import Path
+
+
+def one_line(exc: BaseException | str, last: bool = False) -> str:
+    """An exception (type-prefixed) or a text as one line: its first (or last) non-empty line."""
+    lines = [ln.strip() for ln in str(exc).splitlines() if ln.strip()]
+    line = (lines[-1] if last else lines[0]) if lines else ""
+    if isinstance(exc, BaseException):
+        return f"{type(exc).__name__}: {line}" if line else type(exc).__name__
+    return line
+
+
+def cpu_count() -> int:
+    try:
+        return len(os.sched_getaffinity(0))
+    except (AttributeError, OSError):  # pragma: no cover - not Linux
+        return os.cpu_count() or 1
+
+
+class LocalExecutor:
+    """``workers`` spawned processes on this machine, one task per process."""
+
+    name = "local"
+
+    def __init__(self, workers: int | None = None):
+        self.workers = max(1, int(workers or cpu_count()))
+        self._pool = None
+
+    def run(self, fn, tasks):
+        ctx = multiprocessing.get_context("spawn")
+        # a fresh process (Taichi, memory) for every group
+        self._pool = pool = ProcessPoolExecutor(max_workers=min(self.workers, max(1, len(tasks))),
+                                                mp_context=ctx, max_tasks_per_child=1)
+        futures = {pool.submit(fn, *args): k for k, args in enumerate(tasks)}
+        pending = set(futures)
+        finished_all = False
+        try:
+            while pending:
+                finished, pending = wait(pending, return_when=FIRST_COMPLETED)
+                for fut in finished:
+                    k = futures[fut]
+                    try:
+                        yield k, fut.result(), None
+                    except BrokenProcessPool:
+                        yield k, None, "a worker process died (killed, out of memory or crashed)"
+                    except Exception as exc:  # the task raised: report, go on with the rest
+                        yield k, None, one_line(exc)
+            finished_all = True
+        finally:
+            self.close(stop_running=not finished_all)
+
+    def close(self, stop_running: bool = True):
+        """Drop the tasks not started; with ``stop_running`` also end the running workers."""
+        pool, self._pool = self._pool, None
+        if pool is None:
+            return
+        workers = list((getattr(pool, "_processes", None) or {}).values())
+        pool.shutdown(wait=not stop_running, cancel_futures=True)
+        if stop_running:
+            for proc in workers:  # our own children, by their process objects
+                if proc.is_alive():
+                    proc.terminate()
+            for proc in workers:
+                proc.join(timeout=10)
+
+
+@dataclass(frozen=True)
+class SlurmOptions:
+    """sbatch resources of every array task (``[sweep.slurm]`` in a sweep file)."""
+
+    partition: str = ""            # "" = the cluster's default partition
+    time_min: int = 60             # wall-clock limit of one task [minutes]
+    cpus_per_task: int = 1         # also the Taichi CPU threads of the task
+    array_parallelism: int = 256   # most array tasks running at once
+    mem_gb: float = 0.0            # 0 = the cluster's default
+    gpus_per_node: int = 0         # > 0 with engine.arch = "cuda"
+    account: str = ""
+    qos: str = ""
+    setup: tuple = ()              # extra shell lines before the task (module load ...)
+    poll_s: float = 1.0            # how often to look for finished tasks [s]
+    lost_after_s: float = 60.0     # a task gone from squeue without a result for this long fails
+
+
+def _submitit():
+    try:
+        import submitit
+    except ImportError:
+        raise ValueError("the slurm executor needs submitit: pip install 'activegran[slurm]' "
+                         "(submitit==1.5.4)") from None
+    return submitit
+
+
+class SlurmExecutor:
+    """One Slurm job array (submitit ``map_array``) with logs in ``folder``."""
+
+    name = "slurm"
+
+    def __init__(self, folder, options: SlurmOptions | None = None, job_name: str = "activegran"):
+        self.folder = Path(folder)
+        self.options = options or SlurmOptions()
+        self.job_name = job_name
+        self._jobs = []
+
+    def _executor(self):
+        submitit = _submitit()
+        if shutil.which("sbatch") is None:
+            raise ValueError("the slurm executor needs sbatch on PATH (a Slurm login node; "
+                             "scripts/slurm_local.sh start runs a one-node Slurm here)")
+        self.folder.mkdir(parents=True, exist_ok=True)
+        o = self.options
+        # the tasks import activegran: make this checkout importable even when not installed
+        root = Path(__file__).resolve().parent.parent
+        setup = [f'export PYTHONPATH="{root}${{PYTHONPATH:+:$PYTHONPATH}}"', *o.setup]
+        params = dict(timeout_min=int(o.time_min), cpus_per_task=int(o.cpus_per_task),
+                      name=self.job_name, slurm_array_parallelism=int(o.array_parallelism),
+                      slurm_setup=setup)
+        if o.partition:
+            params["slurm_partition"] = o.partition
+        if o.mem_gb:
+            params["mem_gb"] = float(o.mem_gb)
+        if o.gpus_per_node:
+            params["gpus_per_node"] = int(o.gpus_per_node)
+        if o.account:
+            params["slurm_account"] = o.account
+        if o.qos:
+            params["slurm_qos"] = o.qos
+        ex = submitit.AutoExecutor(folder=self.folder, cluster="slurm")
+        ex.update_parameters(**params)
+        return ex
+
+    def _queued(self) -> set[str] | None:
+        """Job ids Slurm still knows as pending or running (one per array task), None if unknown."""
+        try:
+            out = subprocess.run(["squeue", "-h", "-r", "-o", "%i"], capture_output=True,
+                                 text=True, timeout=30)
+        except (OSError, subprocess.SubprocessError):
+            return None
+        if out.returncode != 0:
+            return None
+        return {ln.strip() for ln in out.stdout.splitlines() if ln.strip()}
+
+    def run(self, fn, tasks):
+        if not tasks:
+            return
+        # without accounting (slurmdbd) submitit warns on every sacct call: the results
+        # still come back through the folder, which is all this executor reads
+        logging.getLogger("submitit").setLevel(logging.ERROR)
+        ex = self._executor()
+        columns = list(zip(*tasks))
+        try:
+            jobs = ex.map_array(fn, *columns)
+        except Exception as exc:
+            raise ValueError(f"sbatch refused the sweep's job array: {one_line(exc)}") from None
+        self._jobs = jobs
+        pending = dict(enumerate(jobs))
+        gone_since: dict[int, float] = {}
+        last_queue = 0.0
+        try:
+            while pending:
+                progressed = False
+                for k, job in list(pending.items()):
+                    if job.paths.result_pickle.exists():
+                        del pending[k]
+                        progressed = True
+                        try:
+                            yield k, job.result(), None
+                        except Exception as exc:
+                            # submitit's message is the task's traceback: keep its last line
+                            yield k, None, f"slurm job {job.job_id}: {one_line(str(exc), last=True)}"
+                now = time.monotonic()
+                if pending and now - last_queue > max(5.0, 5 * self.options.poll_s):
+                    last_queue = now
+                    queued = self._queued()
+                    for k, job in list(pending.items()):
+                        if queued is None or str(job.job_id) in queued:
+                            gone_since.pop(k, None)
+                            continue
+                        first = gone_since.setdefault(k, now)
+                        if now - first > self.options.lost_after_s:
+                            del pending[k]
+                            log = self.folder / f"{job.job_id}_0_log.err"
+                            yield k, None, (f"slurm job {job.job_id} ended without a result "
+                                            f"(time limit, cancelled or node failure?); see {log}")
+                if pending and not progressed:
+                    time.sleep(self.options.poll_s)
+        finally:
+            self.close()
+
+    def close(self):
+        """Cancel the array tasks that have not finished (on interrupt or error)."""
+        for job in self._jobs:
+            try:
+                if not job.paths.result_pickle.exists():
+                    job.cancel(check=False)
+            except Exception:  # noqa: BLE001 - best effort on the way out
+                pass
+        self._jobs = []

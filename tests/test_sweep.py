@@ -1,0 +1,316 @@
+"""Sweeps (issue 4): file format, ids, batching plan, resume, kill, damaged files.
+
+Tiny points (N = 32, strain 0.2, preparation 1 tau) so the cost is mostly the Taichi
+start-up of each group; every run here has the same N so compiled kernels are reused.
+"""
+
+import csv
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from activegran import analysis, sweep
+from activegran.config import ConfigError
+
+TINY = """
+[sweep]
+batch = 2
+
+[base]
+"system.particles" = 32
+"preparation.duration" = 1.0
+
+[base.run]
+strain = 0.2
+transient_strain = 0.1
+observable_interval = 0.005
+
+[grid]
+"flow.inertial_number" = [0.2, 0.4]
+"flow.activity" = [0.0, 0.5]
+"""
+
+
+def write_sweep(folder: Path, text: str = TINY) -> Path:
+    folder.mkdir(parents=True, exist_ok=True)
+    path = folder / "tiny.toml"
+    path.write_text(text)
+    return path
+
+
+def read_index(directory: Path) -> list[dict]:
+    with open(directory / "index.csv", newline="") as fh:
+        return list(csv.DictReader(fh))
+
+
+def rows_by_id(directory: Path) -> dict[str, dict]:
+    rows = read_index(directory)
+    ids = [r["point_id"] for r in rows]
+    assert len(ids) == len(set(ids)), f"a point appears twice in the index: {ids}"
+    return {r["point_id"]: r for r in rows}
+
+
+def leftovers(directory: Path) -> list[str]:
+    """Files of the points folder that are neither finished points nor expected."""
+    return sorted(p.name for p in (directory / "points").iterdir() if not p.name.endswith(".h5"))
+
+
+@pytest.fixture(scope="module")
+def finished(tmp_path_factory):
+    """The 4-point tiny sweep run once with the local executor (2 workers, batched)."""
+    root = tmp_path_factory.mktemp("sweep")
+    path = write_sweep(root)
+    s = sweep.load(path)
+    t0 = time.perf_counter()
+    report = sweep.run(s, root / "run", progress=False, log=lambda msg: None)
+    return dict(path=path, sweep=s, dir=root / "run", report=report,
+                seconds=time.perf_counter() - t0)
+
+
+# --------------------------------------------------------------------------- format (no runs)
+def test_sweep_file_points_ids_and_errors(tmp_path):
+    s = sweep.load(write_sweep(tmp_path))
+    assert len(s.points) == 4
+    assert {(p.config.flow.inertial_number, p.config.flow.activity) for p in s.points} == {
+        (0.2, 0.0), (0.2, 0.5), (0.4, 0.0), (0.4, 0.5)}
+    p = s.points[0]
+    assert p.id.startswith("I0.2_A0_") and len(p.id.split("_")[-1]) == 12
+    assert sweep.point_id(p.config) == p.id
+    # the id follows the effective config, not how the file spells it
+    same = sweep.from_dict({
+        "base": {"system": {"particles": 32}, "preparation.duration": 1,
+                 "run": {"strain": 0.2, "transient_strain": 0.1, "observable_interval": 0.005}},
+        "points": [{"flow.inertial_number": 0.2, "flow.activity": 0.0}] * 2,
+    })
+    assert [q.id for q in same.points] == [p.id]  # duplicates count once
+    # a --set override makes new points
+    other = sweep.load(write_sweep(tmp_path), ["run.strain=0.25"])
+    assert not {q.id for q in other.points} & {q.id for q in s.points}
+    # [[grid]]: a union of products
+    union = sweep.from_dict({"base": {"system.particles": 32},
+                             "grid": [{"flow.inertial_number": [0.1], "flow.activity": [0, 1]},
+                                      {"flow.inertial_number": [0.2], "run.strain": [30.0]}]})
+    assert len(union.points) == 3
+    bad = [
+        ({"grid": {"flow.inertial_number": [0.1]}, "base": {"flow.bogus": 1}}, "flow.bogus"),
+        ({"grid": {"flow.inertial_number": [2.0]}}, "flow.inertial_number"),
+        ({"grid": {"flow.inertial_number": 0.1}}, "non-empty list"),
+        ({"base": {"system.particles": 32}}, "no points"),
+        ({"sweep": {"executor": "mpi"}, "points": [{"flow.activity": 0}]}, "sweep.executor"),
+        ({"sweep": {"slurm": {"cpus": 2}}, "points": [{"flow.activity": 0}]}, "sweep.slurm.cpus"),
+        ({"points": [{"run.strain": 0.2, "run.transient_strain": 0.19}]}, "error_blocks"),
+        ({"grid": {"activity": [0]}}, "section.key"),
+    ]
+    for data, word in bad:
+        with pytest.raises(ConfigError) as err:  # SweepError is a ConfigError (a ValueError)
+            sweep.from_dict(data)
+        msg = str(err.value)
+        assert word in msg and "\n" not in msg, msg
+    with pytest.raises(ValueError, match="does not exist"):
+        sweep.load(tmp_path / "missing.toml")
+
+
+def test_plan_groups_batches_equal_inertial_numbers(tmp_path):
+    s = sweep.from_dict({
+        "base": {"system.particles": 32, "run.strain": 1.0, "run.transient_strain": 0.5},
+        "grid": {"flow.inertial_number": [0.01, 0.1], "flow.activity": [0, 0.2, 0.4, 0.6, 0.8]},
+        "points": [{"flow.inertial_number": 0.1, "system.particles": 40}],
+    })
+    groups = sweep.plan_groups(s.points, batch=8, workers=1)
+    for g in groups:
+        assert len({p.config.flow.inertial_number for p in g}) == 1
+        assert len({p.config.system.particles for p in g}) == 1  # shared keys agree
+        assert len(g) <= 8
+    assert sorted(len(g) for g in groups) == [1, 5, 5]
+    assert groups[0][0].config.flow.inertial_number == 0.01  # the costliest first
+    # two workers: the I = 0.01 group (10x the work of the others) is split
+    split = sweep.plan_groups(s.points, batch=8, workers=2)
+    assert sorted(len(g) for g in split if g[0].config.flow.inertial_number == 0.01) == [2, 3]
+    assert sorted(p.id for g in split for p in g) == sorted(p.id for p in s.points)
+
+
+# --------------------------------------------------------------------------- runs
+def test_local_sweep_completes_then_rerun_does_nothing(finished):
+    d, report = finished["dir"], finished["report"]
+    assert report.ok and len(report.completed) == 4 and not report.failed
+    rows = rows_by_id(d)
+    assert set(rows) == {p.id for p in finished["sweep"].points}
+    assert sorted(p.name for p in (d / "points").iterdir()) == sorted(f"{i}.h5" for i in rows)
+    for pid, row in rows.items():
+        assert row["file"] == f"points/{pid}.h5" and row["seed"] == "1"
+        summary, why = sweep.inspect_run_file(d / row["file"])
+        assert why is None
+        assert float(row["mu"]) == float(summary["mu"])
+    table = analysis.load_index(d)  # what `activegran analyze` reads
+    assert set(analysis.REQUIRED_COLUMNS) <= set(table)
+    assert table["dz_hist"].shape == (4, 24)
+    before = (d / "index.csv").read_bytes()
+    stats = {p.name: p.stat().st_mtime_ns for p in (d / "points").iterdir()}
+    t0 = time.perf_counter()
+    again = sweep.run(finished["sweep"], d, progress=False, log=lambda msg: None)
+    assert again.ok and again.completed == [] and again.already_done == 4
+    assert time.perf_counter() - t0 < 10  # nothing started
+    assert (d / "index.csv").read_bytes() == before
+    assert {p.name: p.stat().st_mtime_ns for p in (d / "points").iterdir()} == stats
+
+
+def test_killed_sweep_resumes_and_runs_each_point_once(finished, tmp_path):
+    d = tmp_path / "killed"
+    cmd = [sys.executable, "-m", "activegran.sweep", str(finished["path"]), str(d),
+           "--workers", "1", "--batch", "2", "-q"]
+    proc = subprocess.Popen(cmd, start_new_session=True, stdout=subprocess.PIPE,
+                            stderr=subprocess.STDOUT)
+    try:
+        deadline = time.monotonic() + 300
+        while not list((d / "points").glob("*.h5")):
+            assert proc.poll() is None, proc.stdout.read().decode()
+            assert time.monotonic() < deadline, "no point finished in 300 s"
+            time.sleep(0.1)
+    finally:
+        os.killpg(proc.pid, signal.SIGKILL)  # the sweep and its worker processes
+        proc.wait()
+    survived = {p.name: p.stat().st_ino for p in (d / "points").glob("*.h5")}
+    assert 1 <= len(survived) < 4
+    messages = []
+    opts = sweep.resolve_options(finished["sweep"].options, workers=1, batch=2)
+    report = sweep.run(finished["sweep"], d, options=opts, progress=False, log=messages.append)
+    assert report.ok and not report.failed and not report.set_aside, messages
+    assert report.already_done == len(survived)
+    assert len(report.completed) == 4 - len(survived)
+    # the points finished before the kill were kept, not redone
+    assert {n: (d / "points" / n).stat().st_ino for n in survived} == survived
+    assert leftovers(d) == []  # no .part, no .corrupt-N
+    rows = rows_by_id(d)
+    reference = rows_by_id(finished["dir"])
+    assert set(rows) == set(reference)
+    for pid, row in rows.items():  # batched differently, same numbers (same seeds)
+        assert row == reference[pid]
+
+
+def test_damaged_point_files_are_reported_redone_and_kept_aside(finished, tmp_path):
+    d = tmp_path / "damaged"
+    shutil.copytree(finished["dir"], d)
+    reference = rows_by_id(finished["dir"])
+    victims = sorted(pid for pid in reference if pid.startswith("I0.4_"))
+    truncated, garbage = (d / "points" / f"{pid}.h5" for pid in victims)
+    data = truncated.read_bytes()
+    truncated.write_bytes(data[: len(data) // 3])
+    garbage.write_bytes(b"this is not HDF5\n" * 100)
+    messages = []
+    report = sweep.run(finished["sweep"], d, progress=False, log=messages.append)
+    assert report.ok and sorted(report.completed) == victims
+    assert report.set_aside == [str(truncated), str(garbage)] or \
+        sorted(report.set_aside) == sorted([str(truncated), str(garbage)])
+    for path in (truncated, garbage):
+        said = [m for m in messages if str(path) in m]
+        assert len(said) == 1 and "\n" not in said[0], messages
+        assert "moved aside" in said[0]
+        assert path.with_name(path.name + ".corrupt-1").exists()
+    assert sorted(leftovers(d)) == sorted(f"{pid}.h5.corrupt-1" for pid in victims)
+    assert rows_by_id(d) == reference
+
+
+def test_cli_functions_and_user_errors(finished, tmp_path, capsys):
+    import argparse
+
+    parser = argparse.ArgumentParser()
+    sub = parser.add_subparsers(dest="command")
+    sweep.add_sweep_parser(sub)
+    sweep.add_analyze_parser(sub)
+    args = parser.parse_args(["sweep", str(finished["path"]), str(finished["dir"]), "--dry-run"])
+    assert sweep.sweep_main(args) == 0
+    out = capsys.readouterr().out
+    assert sum(line.endswith("  done") for line in out.splitlines()) == 4
+    assert "4 points (4 done)" in out and "particle-steps" in out
+    args = parser.parse_args(["sweep", str(finished["path"]), str(finished["dir"]), "-q"])
+    assert sweep.sweep_main(args) == 0
+    assert "4/4 points done (0 new" in capsys.readouterr().out
+    args = parser.parse_args(["analyze", str(finished["dir"]), "-o", str(tmp_path / "report")])
+    assert sweep.analyze_main(args) == 0
+    assert (tmp_path / "report" / "report.md").exists()
+    args = parser.parse_args(["analyze", str(tmp_path / "nothing")])
+    with pytest.raises(ValueError, match="index.csv does not exist"):
+        sweep.analyze_main(args)
+    bad = write_sweep(tmp_path / "bad", TINY.replace("batch = 2", "batch = 0"))
+    rc = subprocess.run([sys.executable, "-m", "activegran.sweep", str(bad), str(tmp_path / "x")],
+                        capture_output=True, text=True)
+    assert rc.returncode == 2
+    assert rc.stderr.strip().count("\n") == 0 and "sweep.batch" in rc.stderr
+
+
+class _FakeSimulation:
+    """Stands in for Simulation in-process: writes small valid run files; A = 0.5 'blows up'."""
+
+    def __init__(self, configs, threads=None):
+        self.configs = list(configs)
+
+    def run(self, outputs):
+        import numpy as np
+
+        from activegran import io
+        from activegran.simulation import SimulationError
+
+        bad = any(c.flow.activity == 0.5 for c in self.configs)
+        for cfg, out in zip(self.configs, outputs):
+            with io.RunWriter(out, cfg.to_toml(), cfg.system.seed, np.ones(2), np.ones(2)) as w:
+                if bad:
+                    w.set_status("failed")
+                    continue
+                summary = {k: 0.25 for k in analysis.REQUIRED_COLUMNS}
+                summary.update(inertial_number=cfg.flow.inertial_number,
+                               activity=cfg.flow.activity, dz_hist=np.arange(24))
+                w.write_summary(summary)
+        if bad:
+            raise SimulationError("system 1 at step 7 (shear): non-finite stress\nsecond line")
+        return []
+
+
+class _InProcessExecutor:
+    name = "local"
+
+    def run(self, fn, tasks):
+        for k, args in enumerate(tasks):
+            yield k, fn(*args), None
+
+
+def test_failed_points_are_reported_kept_and_retried(tmp_path, monkeypatch):
+    import activegran.simulation
+
+    monkeypatch.setattr(activegran.simulation, "Simulation", _FakeSimulation)
+    monkeypatch.setattr(sweep, "_make_executor", lambda *a: _InProcessExecutor())
+    s = sweep.load(write_sweep(tmp_path))
+    d = tmp_path / "run"
+    messages = []
+    opts = sweep.resolve_options(s.options, workers=1, batch=2)
+    report = sweep.run(s, d, options=opts, progress=False, log=messages.append)
+    bad = sorted(p.id for p in s.points if p.config.flow.activity == 0.5)
+    assert not report.ok and sorted(report.failed) == bad
+    # the batch failed as a whole, then each point was retried alone: the good ones pass
+    assert sorted(report.completed) == sorted(p.id for p in s.points if p.id not in bad)
+    for pid in bad:
+        assert report.failed[pid] == "SimulationError: system 1 at step 7 (shear): non-finite stress"
+        assert (d / "points" / f"{pid}.h5.failed-1").exists()
+        said = [m for m in messages if m.startswith(f"FAILED {pid}")]
+        assert len(said) == 1 and "\n" not in said[0]
+    assert set(rows_by_id(d)) == set(report.completed)
+    again = sweep.run(s, d, options=opts, progress=False, log=messages.append)
+    assert sorted(again.failed) == bad and again.already_done == 2 and not again.completed
+    assert (d / "points" / f"{bad[0]}.h5.failed-2").exists()
+
+
+def test_slurm_executor_needs_submitit_and_sbatch(tmp_path, monkeypatch):
+    from activegran.executors import SlurmExecutor
+
+    monkeypatch.setitem(sys.modules, "submitit", None)  # import submitit -> ImportError
+    with pytest.raises(ValueError, match=r"activegran\[slurm\]"):
+        list(SlurmExecutor(tmp_path).run(len, [("x",)]))
+    monkeypatch.delitem(sys.modules, "submitit")
+    monkeypatch.setenv("PATH", str(tmp_path))  # no sbatch here
+    with pytest.raises(ValueError, match="sbatch"):
+        list(SlurmExecutor(tmp_path).run(len, [("x",)]))
