@@ -163,7 +163,15 @@ def main(argv=None) -> int:
             return _info(args)
         if args.command == "config":
             return _config(args)
-        if getattr(args, "handler", None) is not None:  # render, demo, sweep, analyze
+        if args.command == "sweep":
+            from .sweep import sweep_main
+
+            return sweep_main(args)
+        if args.command == "analyze":
+            from .sweep import analyze_main
+
+            return analyze_main(args)
+        if getattr(args, "handler", None) is not None:  # render, demo
             return args.handler(args)
     except (ConfigError, UsageError, RunFileError, BackendError, SimulationError,
             ValueError, OSError) as exc:
