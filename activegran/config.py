@@ -248,17 +248,21 @@ def parse_override(text: str) -> tuple[str, object]:
     return key, value
 
 
+def read_toml(path, what: str = "config file", error=ConfigError) -> dict:
+    """A TOML file as a dict; a missing or malformed file raises ``error`` in one line."""
+    p = Path(path)
+    try:
+        return tomllib.loads(p.read_text())
+    except FileNotFoundError:
+        raise error(f"{what} {p} does not exist") from None
+    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
+        message = " ".join(str(exc).split())
+        raise error(f"{what} {p} is not valid TOML: {message}") from None
+
+
 def load(path: str | Path | None = None, overrides: dict | list | None = None) -> Config:
     """Config from an optional TOML file, then overrides (dict or list of ``k=v`` strings)."""
-    data: dict = {}
-    if path is not None:
-        p = Path(path)
-        try:
-            data = tomllib.loads(p.read_text())
-        except FileNotFoundError:
-            raise ConfigError(f"config file {p} does not exist") from None
-        except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
-            raise ConfigError(f"config file {p} is not valid TOML: {exc}") from None
+    data = read_toml(path) if path is not None else {}
     if isinstance(overrides, (list, tuple)):
         overrides = dict(parse_override(o) for o in overrides)
     return from_dict(data, overrides)

@@ -278,14 +278,8 @@ def from_dict(data: dict, overrides: dict | list | None = None, source: str = "s
 
 def load(path, overrides: dict | list | None = None) -> Sweep:
     """Read a sweep file (format in the module docstring)."""
-    p = Path(path)
-    try:
-        data = tomllib.loads(p.read_text())
-    except FileNotFoundError:
-        raise SweepError(f"sweep file {p} does not exist") from None
-    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
-        raise SweepError(f"sweep file {p} is not valid TOML: {one_line(str(exc))}") from None
-    return from_dict(data, overrides, source=str(p))
+    data = cfgmod.read_toml(path, "sweep file", SweepError)
+    return from_dict(data, overrides, source=str(path))
 
 
 # --------------------------------------------------------------------------- cost and groups

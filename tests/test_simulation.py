@@ -106,3 +106,9 @@ def test_config_round_trip_and_file_errors(tmp_path):
         config.load(p)
     with pytest.raises(config.ConfigError, match="does not exist"):
         config.load(tmp_path / "missing.toml")
+
+
+def test_cli_sweep_dry_run_lists_points(tmp_path, capsys):
+    assert main(["sweep", "scripts/sweeps/quick.toml", str(tmp_path / "q"), "--dry-run"]) == 0
+    out = capsys.readouterr().out
+    assert "24 points (0 done)" in out
