@@ -4,7 +4,8 @@ Each case builds a Simulation, compresses a loose lattice quickly to a dense
 packing (short, stiff preparation: the timing is of the sheared steady state
 at I = 0.1, not of the preparation), starts shear, runs a warm-up and then
 times ``Engine.step`` alone.  First-call compile time is reported separately
-(``compile_s``: construction to the end of the first step, JIT included).
+(``compile_s``: the first call of the step kernel, JIT or offline-cache load; ``setup_s``:
+building the initial packings in numpy, the fields and the first force evaluation).
 """
 
 from __future__ import annotations
@@ -25,10 +26,12 @@ def _case(n, b, steps, arch, threads):
     })
     t0 = time.perf_counter()
     sim = Simulation([cfg.replace(system__seed=k + 1) for k in range(b)])
+    setup_s = time.perf_counter() - t0  # initial packings (numpy) + fields + refresh JIT
     e = sim.engine
+    t0 = time.perf_counter()
     e.step()
     e.steps.to_numpy()
-    compile_s = time.perf_counter() - t0
+    compile_s = time.perf_counter() - t0  # first call of the step kernel: JIT (or cache load)
     sim.prepare()
     sim.start_shear()
     for _ in range(50):
@@ -52,7 +55,7 @@ def _case(n, b, steps, arch, threads):
         steps=steps, seconds=round(wall, 4),
         particle_steps_per_s=round(n * b * steps / wall, 1),
         rebuilds_per_step=round(float(e.rebuilds.to_numpy().sum() - r0) / (b * steps), 4),
-        compile_s=round(compile_s, 3),
+        compile_s=round(compile_s, 3), setup_s=round(setup_s, 3),
     )
 
 
