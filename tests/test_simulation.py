@@ -1,5 +1,7 @@
 """Whole runs: barostat, batching, the CLI and the run file (SPEC 4, 6; issue 2)."""
 
+import json
+
 import numpy as np
 import pytest
 
@@ -112,3 +114,12 @@ def test_cli_sweep_dry_run_lists_points(tmp_path, capsys):
     assert main(["sweep", "scripts/sweeps/quick.toml", str(tmp_path / "q"), "--dry-run"]) == 0
     out = capsys.readouterr().out
     assert "24 points (0 done)" in out
+
+
+def test_cli_bench_prints_json_lines(capsys):
+    assert main(["bench", "--sizes", "40", "--batches", "2", "--batch-n", "40",
+                 "--steps", "10"]) == 0
+    rows = [json.loads(line) for line in capsys.readouterr().out.splitlines()
+            if line.startswith("{")]
+    assert [(r["particles"], r["systems"]) for r in rows] == [(40, 1), (40, 2)]
+    assert all(r["particle_steps_per_s"] > 0 and r["steps"] == 10 for r in rows)
