@@ -8,16 +8,17 @@ numbered phase is one top-level loop of the one ``step`` kernel):
    velocity; barostat box rate from the last step's stress; new box lengths,
    Lees-Edwards offset (rate ``gamma_dot * L_y(t)``), strain and time;
    active-force amplitude (abrupt or ramped onset)                 (SPEC 4, 4b)
-2. per block of grains: half kick, drift, affine rescale of positions with
-   the box, Lees-Edwards wrap (position shift and velocity jump); largest
-   displacement since the last neighbour build                      (SPEC 4, 5)
+2. per grain: half kick, drift, affine rescale of positions with the box;
+   largest non-affine displacement since the last neighbour build   (SPEC 4, 5)
 3. per system: rebuild decision from the skin criterion; reset of the cell bins
-4. per grain (only systems that rebuild): bin into the cell grid
+4. per grain (only systems that rebuild): Lees-Edwards wrap (position shift and
+   velocity jump), then bin into the cell grid
 5. per grain (only systems that rebuild): Verlet list from the 3x3 cells around
    the grain, the rows across the sheared boundary looked up at the shifted
    ``x``; sorted by partner index; tangential history carried over
-6. per block of grains: contact forces from both sides of each pair (each grain
-   writes only its own force, torque and history: no float atomics), active
+6. per block of grains (sized so that the loop runs in parallel): contact forces
+   from both sides of each pair (each grain writes only its own force, torque
+   and history: no float atomics), active
    force, second half kick, per-block partial sums of stress, contacts,
    momentum and kinetic stress                                      (SPEC 3, 5, 6)
 7. per system: totals of the partial sums in a fixed order (deterministic for
@@ -184,7 +185,7 @@ class Engine:
         # per-system box and clocks
         self.lx = ti.field(f64, shape=B)
         self.ly = ti.field(f64, shape=B)
-        self.offset = ti.field(f64, shape=B)          # wrapped into [-lx/2, lx/2)
+        self.offset = ti.field(f64, shape=B)          # wrapped into [-lx/2, lx/2) at builds
         self.scale = ti.Vector.field(2, f64, shape=B)  # box rescale of this step
         self.strain = ti.field(f64, shape=B)
         self.time = ti.field(f64, shape=B)
@@ -279,8 +280,9 @@ class Engine:
                 self.ly[b] *= sy
                 self.offset[b] *= sx
                 if self.mode[b] == MODE_SHEAR:
-                    off = self.offset[b] + rate * self.ly[b] * dt
-                    self.offset[b] = off - self.lx[b] * ti.floor(off / self.lx[b] + 0.5)
+                    # not wrapped here: the stored pair images (phase 5) assume the offset
+                    # moves continuously between two builds; it is wrapped at the build
+                    self.offset[b] += rate * self.ly[b] * dt
                     self.strain[b] += rate * dt
                     f = self.force_target[b]
                     if self.ramp_strain[b] > 0.0:
@@ -342,6 +344,8 @@ class Engine:
                 if ti.static(force_rebuild) or moved > self.skin:
                     self.need_rebuild[b] = 1
                     self.max_disp2[b] = 0.0
+                    off = self.offset[b]
+                    self.offset[b] = off - self.lx[b] * ti.floor(off / self.lx[b] + 0.5)
                     self.rebuilds[b] += 1
                     self.build_strain[b] = self.strain[b]
                     self.build_lx[b] = self.lx[b]
@@ -717,5 +721,6 @@ class Engine:
     def elastic_energy(self) -> np.ndarray:
         return self.obs_partial.to_numpy()[:, :, 0].sum(axis=1)
 
-    def max_overlap_fraction(self) -> np.ndarray:
+    def largest_overlap(self) -> np.ndarray:
+        """Largest overlap delta [d] seen so far, per system."""
         return self.max_overlap.to_numpy()

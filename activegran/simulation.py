@@ -32,6 +32,7 @@ from .preparation import initial_state
 
 DZ_BINS = np.linspace(-3.0, 3.0, 25)   # per-grain delta_Z histogram (SPEC 6)
 DZ_NEAR_TWO = 0.25                      # |delta_Z_i - 2| below this counts as "near 2"
+MAX_OVERLAP = 0.05                      # [d]: far from the rigid limit (k_n = 1e4 P: ~1e-4)
 
 SUMMARY_KEYS = (
     "inertial_number", "activity", "mu", "phi", "coordination", "sliding_fraction",
@@ -402,7 +403,8 @@ class Simulation:
         """The present state of system b as a plain-numpy :class:`Frame`."""
         e = self.engine
         sl = lambda name: getattr(e, name).to_numpy()[b]  # noqa: E731
-        box = Box(float(e.lx[b]), float(e.ly[b]), float(e.offset[b]))
+        lx, ly, off = float(e.lx[b]), float(e.ly[b]), float(e.offset[b])
+        box = Box(lx, ly, off - lx * np.floor(off / lx + 0.5))  # offset in [-lx/2, lx/2)
         # the engine wraps at neighbour builds only: wrap here (with the velocity jump)
         position, velocity = geometry.wrap(sl("x"), sl("u"), box.lx, box.ly, box.offset,
                                            float(e.shear_rate[b]) * box.ly)
@@ -440,6 +442,7 @@ class Simulation:
         flags = e.flags.to_numpy()
         inst = e.instant()
         steps = e.steps.to_numpy()
+        overlap = e.largest_overlap()
         for b in range(self.systems):
             where = f"system {b} at step {int(steps[b])} ({stage})"
             if flags[b] & FLAG_NEIGHBOUR_OVERFLOW:
@@ -450,6 +453,11 @@ class Simulation:
                 raise SimulationError(
                     f"{where}: a neighbour cell overflowed: the box grew or collapsed "
                     f"(barostat runaway?)")
+            if overlap[b] > MAX_OVERLAP:
+                raise SimulationError(
+                    f"{where}: two grains overlap by {overlap[b]:.3g} d (> {MAX_OVERLAP} d): "
+                    f"the grains are too soft or the time step too large "
+                    f"(contact.stiffness, run.time_step_fraction)")
             if not np.all(np.isfinite(inst[b])):
                 raise SimulationError(
                     f"{where}: non-finite stress or velocity: time step too large "

@@ -1,6 +1,7 @@
 """Lees-Edwards boundary: image shift and velocity jump; a dilute gas keeps the affine profile."""
 
 import numpy as np
+import pytest
 
 from activegran import geometry
 from tests.conftest import make_engine
@@ -45,3 +46,30 @@ def test_dilute_gas_keeps_affine_profile():
     # the non-affine velocity stays zero when the gas does not collide
     assert np.median(resid) < 1e-9
     assert float(e.offset[0]) != 0.0
+
+
+def test_pair_across_sheared_edge_moves_as_in_the_bulk():
+    """A pair touching through the image behaves as the same pair in the bulk while the
+    image offset passes L_x/2 between neighbour builds (the stored pair images assume a
+    continuous offset; wrapping it there used to drop such contacts)."""
+    lx, ly, rate, gap, start = 4.0, 12.0, 1.0, 0.49, 1.98  # offset reaches lx/2 in ~4 steps
+    edge = make_engine([[0.0, ly / 2 - gap], [0.1 - start, -ly / 2 + gap]],
+                       [[rate * ly / 2, 0.0], [-rate * ly / 2, 0.0]], [1.0, 1.0], (lx, ly),
+                       shear_rate=rate, restitution=0.5, friction=0.4, skin=1.0,
+                       max_box=(12.0, 12.0), offset=start)
+    bulk = make_engine([[0.0, gap], [0.1, -gap]], [[0.0, 0.0], [0.0, 0.0]], [1.0, 1.0],
+                       (lx, ly), shear_rate=0.0, restitution=0.5, friction=0.4, skin=1.0,
+                       max_box=(12.0, 12.0))
+    touching_at_wrap = False
+    for _ in range(200):
+        before = float(edge.offset[0])
+        edge.step()
+        bulk.step()
+        after = float(edge.offset[0])
+        if before < lx / 2 <= after or after < before - lx / 2:  # passes lx/2 (or is wrapped)
+            touching_at_wrap = bool(bulk.contacts.to_numpy()[0, 0])
+        d_edge, _ = geometry.displacement(*edge.x.to_numpy()[0], lx, ly, float(edge.offset[0]))
+        d_bulk = bulk.x.to_numpy()[0][0] - bulk.x.to_numpy()[0][1]
+        assert np.linalg.norm(d_edge) == pytest.approx(np.linalg.norm(d_bulk), abs=1e-9)
+        assert edge.contacts.to_numpy()[0].tolist() == bulk.contacts.to_numpy()[0].tolist()
+    assert touching_at_wrap

@@ -15,9 +15,7 @@ def test_three_disks_hand_computed():
     u = [[0.0, 0.3], [0.0, 0.0], [0.0, 0.0]]
     lx, ly = 8.0, 6.0
     e = make_engine(x, u, [1.0, 1.0, 1.0], (lx, ly), restitution=1.0, friction=0.0)
-    inst = dict(zip(__import__("activegran.engine", fromlist=["INSTANT"]).INSTANT,
-                    e.instant()[0]))
-    # refresh evaluates forces without a tangential increment: no sliding flagged yet
+    # refresh evaluates forces without a tangential increment: one step flags the slide
     e.step()
     e.compute_totals()
     inst = dict(zip(__import__("activegran.engine", fromlist=["INSTANT"]).INSTANT,
