@@ -34,14 +34,6 @@ def displacement(ri, rj, lx, ly, offset):
     return np.stack([dx, dy], axis=-1), k
 
 
-def relative_velocity(ui, uj, k, image_velocity):
-    """``u_i - u_j`` where j's image in row k moves at ``u_j + k*image_velocity*x_hat``."""
-    du = np.asarray(ui, dtype=float) - np.asarray(uj, dtype=float)
-    du = du.copy()
-    du[..., 0] -= np.asarray(k) * image_velocity
-    return du
-
-
 def wrap(r, u, lx, ly, offset, image_velocity):
     """Move points back into the cell; crossing the top/bottom shifts x and jumps u_x.
 

@@ -183,9 +183,7 @@ class Simulation:
         for b, (cfg, d) in enumerate(zip(self.configs, self.derived)):
             e.add_affine_profile(b, d.shear_rate)
             e.start_clock(b)
-            coef = 0.0
-            if cfg.barostat.enabled:
-                coef = 1.0 / (cfg.barostat.modulus * cfg.flow.pressure * d.barostat_time)
+            coef = _barostat_coefficient(cfg, d)
             ramp = cfg.flow.activity_ramp_strain if cfg.flow.activity_onset == "ramp" else 0.0
             e.set_system(
                 b, mode=MODE_SHEAR, shear_rate=d.shear_rate, force_target=d.active_force,
@@ -211,11 +209,8 @@ class Simulation:
         self.configs[system] = cfg
         d = units.derive(cfg)
         self.derived[system] = d
-        coef = 0.0
-        if cfg.barostat.enabled:
-            coef = 1.0 / (cfg.barostat.modulus * cfg.flow.pressure * d.barostat_time)
         self.engine.set_system(system, shear_rate=d.shear_rate, force_target=d.active_force,
-                               baro_coef=coef)
+                               baro_coef=_barostat_coefficient(cfg, d))
 
     # ------------------------------------------------------------------ running
     def _make_tracks(self, strain):
@@ -365,9 +360,7 @@ class Simulation:
         strain, time_, step = (c[b] for c in self._clock)
         z = v["coordination"]
         zeta = v["sliding_per_grain"] / z if z > 0 else 0.0
-        nb = self.engine.nbins
-        centres_x = (np.arange(nb) + 0.5) * 2 * np.pi / nb
-        centres_v = centres_x - np.pi
+        centres_x, centres_v = _angle_centres(self.engine.nbins)
         ax, mx = stats.first_harmonic(self._hist_x[b], centres_x)
         av, mv = stats.first_harmonic(self._hist_v[b], centres_v)
         dz = self._dz[b]
@@ -476,8 +469,7 @@ class Simulation:
             out[key], out[key + "_err"] = stats.block_average(
                 [t.samples[k][key] for k in keep], blocks)
         nb = self.engine.nbins
-        centres_x = (np.arange(nb) + 0.5) * 2 * np.pi / nb
-        centres_v = centres_x - np.pi
+        centres_x, centres_v = _angle_centres(nb)
         for key, hists, centres in (("fx", t.hist_x, centres_x), ("fv", t.hist_v, centres_v)):
             h = np.array([hists[k] for k in keep]) if keep else np.zeros((0, nb))
             ang, amp = stats.first_harmonic(h.sum(axis=0), centres) if keep else (np.nan, np.nan)
@@ -493,6 +485,19 @@ class Simulation:
         out["time_step"] = self.dt
         out["shear_rate"] = self.derived[b].shear_rate
         return out
+
+
+def _barostat_coefficient(cfg, derived) -> float:
+    """1/(K T_b) of dL_y/dt = L_y (sigma_yy - P)/(K T_b) (SPEC 4); 0 switches it off."""
+    if not cfg.barostat.enabled:
+        return 0.0
+    return 1.0 / (cfg.barostat.modulus * cfg.flow.pressure * derived.barostat_time)
+
+
+def _angle_centres(bins: int):
+    """Bin centres of the orientation histograms: e vs x in [0, 2pi), e to v in [-pi, pi)."""
+    centres_x = (np.arange(bins) + 0.5) * 2 * np.pi / bins
+    return centres_x, centres_x - np.pi
 
 
 def _bar(progress, total, desc):
