@@ -17,8 +17,15 @@ class UsageError(Exception):
     """A bad argument combination (one-line message, exit code 2)."""
 
 
+class _Parser(argparse.ArgumentParser):
+    """argparse with one-line errors: ``activegran <cmd>: <problem> (see --help)``, exit 2."""
+
+    def error(self, message):
+        self.exit(2, f"{self.prog}: {message} (see {self.prog} --help)\n")
+
+
 def _parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="activegran", description=__doc__.splitlines()[0])
+    p = _Parser(prog="activegran", description=__doc__.splitlines()[0])
     p.add_argument("--version", action="version", version=f"activegran {__version__}")
     sub = p.add_subparsers(dest="command", required=True)
 
