@@ -63,6 +63,18 @@ def init(arch: str = "cpu", threads: int | None = None, debug: bool = False):
     return ti
 
 
+def restart(threads: int | None = None):
+    """Stop Taichi and start it again on the same arch with ``threads`` CPU threads (for
+    ``activegran bench``, which compares thread counts in one process).  Every field and
+    Engine made before is invalid afterwards."""
+    if not _STATE:
+        return init(threads=threads)
+    arch = _STATE["arch"]
+    _STATE["ti"].reset()
+    _STATE.clear()
+    return init(arch=arch, threads=threads)
+
+
 def current_arch() -> str | None:
     """The architecture Taichi was started on, or None before :func:`init`."""
     return _STATE.get("arch")

@@ -21,11 +21,21 @@ def _case(n, b, steps, arch, threads):
 
     cfg = load(overrides={
         "system.particles": n, "engine.arch": arch, "engine.threads": threads,
-        "preparation.area_fraction": 0.5, "preparation.duration": 1.0,
+        "preparation.area_fraction": 0.5, "preparation.duration": 1.0 if n * b <= 2e5 else 0.3,
         "preparation.relaxation_time": 0.1, "flow.inertial_number": 0.1,
     })
+    from . import preparation
+
     t0 = time.perf_counter()
-    sim = Simulation([cfg.replace(system__seed=k + 1) for k in range(b)])
+    configs = [cfg.replace(system__seed=k + 1) for k in range(b)]
+    limit, preparation.RSA_LIMIT = preparation.RSA_LIMIT, 0   # jittered lattices: fast set-up
+    try:
+        sim = Simulation(configs)
+    except RuntimeError:   # too few grains for a lattice at this area fraction
+        preparation.RSA_LIMIT = limit
+        sim = Simulation(configs)
+    finally:
+        preparation.RSA_LIMIT = limit
     setup_s = time.perf_counter() - t0  # initial packings (numpy) + fields + refresh JIT
     e = sim.engine
     t0 = time.perf_counter()
@@ -62,16 +72,33 @@ def _case(n, b, steps, arch, threads):
 def main(args) -> int:
     from . import backend
 
-    backend.init(arch=args.arch, threads=args.threads or None)
-    cases = [(int(n), 1) for n in args.sizes.split(",") if n]
-    cases += [(args.batch_n, int(b)) for b in args.batches.split(",") if b]
+    try:
+        thread_counts = [int(t) for t in str(args.threads).split(",") if t.strip()]
+        sizes = [int(n) for n in args.sizes.split(",") if n.strip()]
+        batches = [int(b) for b in args.batches.split(",") if b.strip()]
+    except ValueError:
+        raise ValueError("--threads, --sizes and --batches are comma-separated integers, e.g. "
+                         "--threads 1,2 --sizes 1000,10000 --batches 8,32") from None
+    if (any(t < 0 for t in thread_counts) or any(n < 2 for n in sizes)
+            or any(b < 1 for b in batches) or not (sizes or batches)):
+        raise ValueError("--threads must be >= 0 (0: all cores), --sizes >= 2, --batches >= 1, "
+                         "and at least one case")
+    if args.arch != "cpu":
+        thread_counts = [0]
+    cases = [(n, 1) for n in sizes] + [(args.batch_n, b) for b in batches]
     rows = []
-    for n, b in cases:
-        row = _case(n, b, args.steps, args.arch, args.threads)
-        rows.append(row)
-        print(json.dumps(row), flush=True)
-    print("\n  N x B          particle-steps/s   compile [s]", file=sys.stderr)
+    for k, threads in enumerate(thread_counts or [0]):
+        # one process: Taichi is restarted with the next thread count (fields are rebuilt)
+        if k == 0:
+            backend.init(arch=args.arch, threads=threads or None)
+        else:
+            backend.restart(threads=threads or None)
+        for n, b in cases:
+            row = _case(n, b, args.steps, args.arch, threads)
+            rows.append(row)
+            print(json.dumps(row), flush=True)
+    print("\n  threads   N x B          particle-steps/s   compile [s]", file=sys.stderr)
     for r in rows:
-        print(f"  {r['particles']:>7} x {r['systems']:<4} {r['particle_steps_per_s']:>16.3g}"
-              f"   {r['compile_s']:>8.2f}", file=sys.stderr)
+        print(f"  {str(r['threads']):>7}   {r['particles']:>7} x {r['systems']:<4} "
+              f"{r['particle_steps_per_s']:>16.3g}   {r['compile_s']:>8.2f}", file=sys.stderr)
     return 0

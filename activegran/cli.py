@@ -6,6 +6,7 @@ Every user error ends in one line on stderr and exit code 2.
 from __future__ import annotations
 
 import argparse
+import math
 import sys
 from pathlib import Path
 
@@ -41,15 +42,22 @@ def _parser() -> argparse.ArgumentParser:
     r.add_argument("--set", action="append", default=[], metavar="SECTION.KEY=VALUE",
                    help="override any config key (repeatable)")
     r.add_argument("-o", "--output", default="run.h5", help="run file (H5MD) to write")
+    r.add_argument("--resume", metavar="RUN.h5",
+                   help="continue a killed or interrupted run from its checkpoint RUN.h5.ckpt "
+                        "(bit-identical to an uninterrupted run; its own config is used)")
+    r.add_argument("--checkpoint-every", type=float, default=300.0, metavar="SECONDS",
+                   help="wall-clock seconds between checkpoints RUN.h5.ckpt (also written on "
+                        "SIGINT/SIGTERM; 0: at every sample; negative: no checkpoints)")
     r.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
 
     b = sub.add_parser("bench", help="throughput (particle-steps/s) as JSON lines")
-    b.add_argument("--sizes", default="1000,10000,100000", help="single-system N list")
-    b.add_argument("--batches", default="8,32", help="batched B list (systems of --batch-n)")
+    b.add_argument("--sizes", default="1000,10000,100000,1000000", help="single-system N list")
+    b.add_argument("--batches", default="8,32,128", help="batched B list (systems of --batch-n)")
     b.add_argument("--batch-n", type=int, default=1000)
     b.add_argument("--steps", type=int, default=0, help="timed steps (0: about 3 s each)")
     b.add_argument("--arch", choices=("cpu", "cuda"), default="cpu")
-    b.add_argument("--threads", type=int, default=0, help="CPU threads (0: all)")
+    b.add_argument("--threads", default="1,2",
+                   help="CPU thread counts, measured one after the other in this process (0: all)")
 
     from .demo import add_demo_parser
     from .render.commands import add_render_parser
@@ -71,6 +79,12 @@ def _parser() -> argparse.ArgumentParser:
 
 def _run(args) -> int:
     from . import config as cfgmod
+    from .checkpoint import default_path
+
+    if args.resume:
+        return _resume(args)
+    if not math.isfinite(args.checkpoint_every):
+        raise UsageError(f"--checkpoint-every must be a number of seconds, got {args.checkpoint_every}")
 
     overrides = list(args.set)
     for flag, key in (("inertial_number", "flow.inertial_number"), ("activity", "flow.activity"),
@@ -87,8 +101,42 @@ def _run(args) -> int:
     from .simulation import Simulation
 
     sim = Simulation(cfg)
-    summary = sim.run(outputs=[str(out)], progress=not args.quiet)[0]
+    ckpt = default_path(out) if args.checkpoint_every >= 0 else None
+    summary = sim.run(outputs=[str(out)], progress=not args.quiet, checkpoint=ckpt,
+                      checkpoint_every=max(0.0, args.checkpoint_every))[0]
     print(format_summary(summary, out, sim))
+    return 0
+
+
+def _resume(args) -> int:
+    from .checkpoint import default_path, peek
+    from .io import RunFileError, open_run
+    from .simulation import Simulation
+
+    given = [f for f in ("config", "inertial_number", "activity", "particles", "strain",
+                         "transient", "seed", "arch") if getattr(args, f) is not None]
+    if given or args.set:
+        flags = ", ".join(f"--{f.replace('_', '-')}" for f in given) or "--set"
+        raise UsageError(f"--resume continues the run with its own config: drop {flags}")
+    run_file = Path(args.resume)
+    ckpt = default_path(run_file)
+    if not ckpt.exists():
+        with open_run(run_file) as f:
+            status = str(f.attrs.get("status", "unknown"))
+        if status == "complete":
+            raise UsageError(f"{run_file} is complete: nothing to resume")
+        raise RunFileError(f"{run_file} has no checkpoint {ckpt} (status {status}): "
+                           f"it cannot be resumed; rerun it")
+    if peek(ckpt) is None:
+        raise RunFileError(f"{ckpt} is not a readable checkpoint of this activegran: rerun the run")
+    sim = Simulation.from_checkpoint(ckpt)
+    if sim.systems != 1:
+        raise UsageError(f"{ckpt} holds a batch of {sim.systems} systems: resume it with "
+                         f"activegran sweep (or Simulation.from_checkpoint)")
+    sim.outputs = [str(run_file)]
+    summary = sim.run(progress=not args.quiet, checkpoint=ckpt,
+                      checkpoint_every=max(0.0, args.checkpoint_every))[0]
+    print(format_summary(summary, run_file, sim))
     return 0
 
 
@@ -122,24 +170,9 @@ def format_summary(s: dict, path, sim=None) -> str:
 
 
 def _info(args) -> int:
-    from .io import RunFileError, open_run
+    from .checkpoint import describe
 
-    try:
-        with open_run(args.run_file) as f:
-            status = f.attrs.get("status", "unknown")
-            g = f["particles/grains"]
-            frames = g["position/value"].shape[0] if "position" in g else 0
-            n = g["diameter"].shape[0]
-            obs = f["observables"]
-            samples = obs["mu/value"].shape[0] if "mu" in obs else 0
-            strain = float(obs["strain/value"][-1]) if samples else 0.0
-            state = {"complete": "complete", "running": "truncated (no summary: killed?)",
-                     "failed": "failed"}.get(str(status), str(status))
-            print(f"{args.run_file}: {state}; N={n}, {frames} frames, {samples} samples, "
-                  f"strain {strain:.3g}")
-    except RunFileError as exc:
-        print(f"activegran: {exc}", file=sys.stderr)
-        return 2
+    print(describe(args.run_file))
     return 0
 
 
@@ -157,7 +190,7 @@ def main(argv=None) -> int:
     args = _parser().parse_args(argv)
     from .backend import BackendError
     from .io import RunFileError
-    from .simulation import SimulationError
+    from .simulation import Interrupted, SimulationError
 
     try:
         if args.command == "run":
@@ -182,8 +215,12 @@ def main(argv=None) -> int:
             return args.handler(args)
     except (ConfigError, UsageError, RunFileError, BackendError, SimulationError,
             ValueError, OSError) as exc:
-        print(f"activegran: {exc}", file=sys.stderr)
+        text = " ".join(str(exc).split()) or type(exc).__name__   # always one line
+        print(f"activegran: {text}", file=sys.stderr)
         return 2
+    except Interrupted as exc:
+        print(f"activegran: {exc}", file=sys.stderr)
+        return 128 + int(exc.signum)
     except KeyboardInterrupt:
         print("activegran: interrupted", file=sys.stderr)
         return 130

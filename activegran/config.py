@@ -15,8 +15,26 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 
+def one_line_text(text: str) -> str:
+    """``text`` on one line: control characters (a newline in a key, ...) escaped as in repr."""
+    return "".join(ch if ch.isprintable() else repr(ch)[1:-1] for ch in str(text))
+
+
+def show(value, limit: int = 80) -> str:
+    """A value for a message: its repr, cut to ``limit`` characters (huge ints by digit count)."""
+    if isinstance(value, int) and not isinstance(value, bool) and value.bit_length() > 64:
+        if value.bit_length() < 1000:
+            return f"{value:.3g}"
+        return f"an integer of {int(value.bit_length() * math.log10(2)) + 1} digits"
+    text = repr(value)
+    return text if len(text) <= limit else text[: limit - 3] + "..."
+
+
 class ConfigError(ValueError):
-    """A config value, key or file is not acceptable (one-line message)."""
+    """A config value, key or file is not acceptable (one-line message, whatever it quotes)."""
+
+    def __init__(self, message=""):
+        super().__init__(one_line_text(message))
 
 
 def _p(default, lo=None, hi=None, lo_open=False, hi_open=False, choices=None, doc=""):
@@ -29,8 +47,8 @@ class SystemSection:
     """The grains (SPEC section 2)."""
 
     particles: int = _p(1000, lo=2, hi=50_000_000, doc="number of disks N")
-    diameter_min: float = _p(0.8, lo=0.0, lo_open=True, doc="smallest diameter [d]")
-    diameter_max: float = _p(1.2, lo=0.0, lo_open=True, doc="largest diameter [d]")
+    diameter_min: float = _p(0.8, lo=0.0, lo_open=True, hi=10.0, doc="smallest diameter [d]")
+    diameter_max: float = _p(1.2, lo=0.0, lo_open=True, hi=10.0, doc="largest diameter [d]")
     density: float = _p(1.0, lo=0.0, lo_open=True, doc="areal mass density rho")
     seed: int = _p(1, lo=0, hi=2**63 - 1, doc="seed of the initial state")
 
@@ -149,31 +167,40 @@ SHARED_SECTIONS = ("contact", "engine", "preparation")
 SHARED_KEYS = ("system.particles", "system.diameter_min", "system.diameter_max",
                "system.density", "flow.pressure", "run.time_step_fraction")
 
+# Sizes the engine can hold, checked before anything is allocated:
+MAX_DISPERSITY = 10.0     # diameter_max / diameter_min: the cell list grows as its square
+FIELD_LIMIT = 2**31 - 1   # elements of one Taichi field (32-bit indices): N * neighbour_capacity
+MAX_STEPS = 2**52         # time steps a float64 clock can count (t + dt == t beyond)
+
 
 def _check_value(where: str, f: dataclasses.Field, value):
     meta = f.metadata
     kind = type(f.default)
     if kind is bool:
         if not isinstance(value, bool):
-            raise ConfigError(f"{where} must be true or false, got {value!r}")
+            raise ConfigError(f"{where} must be true or false, got {show(value)}")
         return value
     if kind is int:
         if isinstance(value, bool) or not isinstance(value, int):
             if isinstance(value, float) and value.is_integer():
                 value = int(value)
             else:
-                raise ConfigError(f"{where} must be an integer, got {value!r}")
+                raise ConfigError(f"{where} must be an integer, got {show(value)}")
     elif kind is float:
         if isinstance(value, bool) or not isinstance(value, (int, float)):
-            raise ConfigError(f"{where} must be a number, got {value!r}")
-        value = float(value)
-        if not math.isfinite(value):
-            raise ConfigError(f"{where} must be finite, got {value!r}")
+            raise ConfigError(f"{where} must be a number, got {show(value)}")
+        try:
+            number = float(value)
+        except OverflowError:  # an int beyond float64
+            number = math.inf
+        if not math.isfinite(number):
+            raise ConfigError(f"{where} must be finite, got {show(value)}")
+        value = number
     elif kind is str:
         if not isinstance(value, str):
-            raise ConfigError(f"{where} must be a string, got {value!r}")
+            raise ConfigError(f"{where} must be a string, got {show(value)}")
         if meta["choices"] and value not in meta["choices"]:
-            raise ConfigError(f"{where} must be one of {', '.join(meta['choices'])}; got {value!r}")
+            raise ConfigError(f"{where} must be one of {', '.join(meta['choices'])}; got {show(value)}")
         return value
     lo, hi = meta["lo"], meta["hi"]
     bad = (
@@ -185,7 +212,7 @@ def _check_value(where: str, f: dataclasses.Field, value):
         right = ")" if meta["hi_open"] else "]"
         lo_s = "-inf" if lo is None else f"{lo:g}"
         hi_s = "inf" if hi is None else f"{hi:g}"
-        raise ConfigError(f"{where} = {value!r} is out of range: allowed {left}{lo_s}, {hi_s}{right}")
+        raise ConfigError(f"{where} = {show(value)} is out of range: allowed {left}{lo_s}, {hi_s}{right}")
     return value
 
 
@@ -199,6 +226,47 @@ def _cross_checks(cfg: Config):
         raise ConfigError(
             f"run.transient_strain = {cfg.run.transient_strain} must be below run.strain = "
             f"{cfg.run.strain}: nothing would be averaged"
+        )
+    if s.diameter_max > MAX_DISPERSITY * s.diameter_min:
+        raise ConfigError(
+            f"system.diameter_max / system.diameter_min = {s.diameter_max / s.diameter_min:.3g} "
+            f"is above {MAX_DISPERSITY:g} (the cell list grows as its square): narrow the range"
+        )
+    slots = s.particles * cfg.engine.neighbour_capacity
+    if slots > FIELD_LIMIT:
+        raise ConfigError(
+            f"system.particles * engine.neighbour_capacity = {slots:.3g} is above {FIELD_LIMIT} "
+            "(the neighbour list is one Taichi field with 32-bit indices): lower one of them"
+        )
+    _clock_checks(cfg)
+
+
+def _clock_checks(cfg: Config):
+    """A finite, positive time step and shear rate, and a step count a float64 clock holds."""
+    from .units import shear_rate
+
+    s, r = cfg.system, cfg.run
+    rate = shear_rate(cfg.flow.inertial_number, cfg.flow.pressure, s.density)
+    # dt as units.derive: a fraction of the collision time of two disks of diameter_min
+    dt = r.time_step_fraction * math.pi * math.sqrt(
+        s.density * math.pi * s.diameter_min**2 / 8 / cfg.contact.stiffness)
+    if not (math.isfinite(dt) and dt > 0):
+        raise ConfigError(
+            f"the time step from system.diameter_min, system.density and contact.stiffness is "
+            f"{dt:g}: bring them back towards their defaults")
+    if not (math.isfinite(rate) and rate > 0):
+        raise ConfigError(
+            f"the shear rate from flow.inertial_number, flow.pressure and system.density is "
+            f"{rate:g}: bring them back towards their defaults")
+    steps = r.strain / (rate * dt) if rate * dt > 0 else math.inf
+    steps += cfg.preparation.duration / dt
+    if steps > MAX_STEPS:
+        raise ConfigError(
+            f"the run needs {steps:.3g} time steps, more than a float64 clock counts "
+            f"({MAX_STEPS:.3g}): run.strain = {r.strain:g} at flow.inertial_number = "
+            f"{cfg.flow.inertial_number:g} plus preparation.duration = {cfg.preparation.duration:g}, "
+            f"with steps of {dt:.3g} (from run.time_step_fraction, system.diameter_min, "
+            "system.density, contact.stiffness); shorten the run"
         )
 
 
@@ -214,6 +282,8 @@ def from_dict(data: dict, overrides: dict | None = None) -> Config:
             raise ConfigError(f"config section [{sec}] must be a table, got {body!r}")
         merged[sec] = dict(body)
     for key, value in (overrides or {}).items():
+        if not isinstance(key, str):
+            raise ConfigError(f"config key {show(key)} must be a string section.key")
         sec, _, name = key.partition(".")
         if not name or sec not in SECTIONS:
             raise ConfigError(f"unknown config key {key!r}: use section.key, sections {', '.join(SECTIONS)}")
@@ -243,7 +313,7 @@ def parse_override(text: str) -> tuple[str, object]:
     raw = raw.strip()
     try:
         value = tomllib.loads(f"v = {raw}")["v"]
-    except tomllib.TOMLDecodeError:
+    except ValueError:  # not TOML (TOMLDecodeError), or an integer of too many digits
         value = raw
     return key, value
 
@@ -255,7 +325,11 @@ def read_toml(path, what: str = "config file", error=ConfigError) -> dict:
         return tomllib.loads(p.read_text())
     except FileNotFoundError:
         raise error(f"{what} {p} does not exist") from None
-    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
+    except IsADirectoryError:
+        raise error(f"{what} {p} is a directory: give a TOML file") from None
+    except OSError as exc:
+        raise error(f"{what} {p} cannot be read: {exc.strerror or exc}") from None
+    except ValueError as exc:  # TOMLDecodeError, UnicodeDecodeError, an int of too many digits
         message = " ".join(str(exc).split())
         raise error(f"{what} {p} is not valid TOML: {message}") from None
 

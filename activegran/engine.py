@@ -136,6 +136,11 @@ class Engine:
         self.cell_cap = int(0.907 * (w + min_diameter) ** 2 / (math.pi * min_diameter**2 / 4)) + 4
         self.nbins = int(histogram_bins)
         self.nq, self.nraw = len(INSTANT), len(_RAW)
+        for what, size in (("systems x particles x engine.neighbour_capacity", B * N * self.C),
+                           ("systems x neighbour cells x cell slots", B * self.cells * self.cell_cap)):
+            if size > 2**31 - 1:
+                raise ValueError(f"{what} = {size:.3g} is above 2^31 - 1 (Taichi fields have 32-bit "
+                                 f"indices): run fewer systems per batch or fewer grains")
 
         f64, i32 = ti.f64, ti.i32
         # per-grain state
@@ -717,6 +722,31 @@ class Engine:
         self.offset[b] = 0.0
         self.build_strain[b] = 0.0
         self.drift[b] = ti.Vector([0.0, 0.0])
+
+    # ------------------------------------------------------------------ checkpoints
+    def fields(self) -> dict:
+        """Every Taichi field of the engine by attribute name: together, its whole state."""
+        from taichi.lang.field import Field
+
+        return {k: v for k, v in vars(self).items() if isinstance(v, Field)}
+
+    def snapshot(self) -> dict:
+        """The whole state as numpy arrays (positions ... lists, histories, partial sums):
+        restoring it and stepping gives bit for bit the steps the engine would have taken."""
+        return {k: f.to_numpy() for k, f in self.fields().items()}
+
+    def restore(self, state: dict):
+        """Load a :meth:`snapshot` of an engine of the same shape (same configs and batch)."""
+        fields = self.fields()
+        missing = sorted(set(fields) - set(state))
+        if missing:
+            raise ValueError(f"the checkpoint lacks engine field(s) {', '.join(missing)}")
+        for k, f in fields.items():
+            a = np.asarray(state[k])
+            if tuple(a.shape) != tuple(f.to_numpy().shape):
+                raise ValueError(f"checkpoint field {k} has shape {a.shape}, the engine "
+                                 f"{f.to_numpy().shape}: not a checkpoint of this batch")
+            f.from_numpy(a)
 
     def elastic_energy(self) -> np.ndarray:
         return self.obs_partial.to_numpy()[:, :, 0].sum(axis=1)

@@ -6,9 +6,9 @@ yields ``(task_index, result, error)`` as tasks finish, in any order; ``error``
 is a one-line string (and ``result`` None) when the task raised or its worker
 died.  :meth:`close` stops what has not started yet.
 
-- :class:`LocalExecutor`: ``concurrent.futures.ProcessPoolExecutor`` with the
-  *spawn* start method (Taichi state does not survive ``fork``) and a fresh
-  process per task, so every task initialises Taichi itself.
+- :class:`LocalExecutor`: a fresh *spawn*-ed process per task (Taichi state does
+  not survive ``fork``; every task initialises Taichi itself), with a pipe back;
+  a killed worker fails only its own task.
 - :class:`SlurmExecutor`: a submitit job array (``map_array``); submitit is the
   optional extra ``activegran[slurm]`` and is imported only here, lazily.
 
@@ -21,11 +21,11 @@ import logging
 import multiprocessing
 import os
 import shutil
+import signal
 import subprocess
 import time
-from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
-from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass
+from multiprocessing import connection as mp_connection
 from pathlib import Path
 
 
@@ -45,51 +45,93 @@ def cpu_count() -> int:
         return os.cpu_count() or 1
 
 
+def _child(conn, fn, args):
+    """In the worker: run the task, send ("ok", result) or ("error", one line) back."""
+    try:
+        message = ("ok", fn(*args))
+    except BaseException as exc:  # noqa: BLE001 - everything goes back as one line
+        message = ("error", one_line(exc))
+    try:
+        conn.send(message)
+    finally:
+        conn.close()
+
+
+def _death(proc) -> str:
+    code = proc.exitcode
+    if code is not None and code < 0:
+        try:
+            name = signal.Signals(-code).name
+        except ValueError:
+            name = f"signal {-code}"
+        return f"its worker process was killed by {name} (killed, out of memory or crashed)"
+    return f"its worker process exited with code {code} before reporting (crashed?)"
+
+
 class LocalExecutor:
-    """``workers`` spawned processes on this machine, one task per process."""
+    """At most ``workers`` processes on this machine, a fresh one per task.
+
+    Each task runs in its own *spawn*-ed process with a pipe back: a worker that is
+    killed or crashes fails its own task only (reported with the signal), the
+    other tasks go on.
+    """
 
     name = "local"
 
     def __init__(self, workers: int | None = None):
         self.workers = max(1, int(workers or cpu_count()))
-        self._pool = None
+        self._running: dict = {}
 
     def run(self, fn, tasks):
         ctx = multiprocessing.get_context("spawn")
-        # a fresh process (Taichi, memory) for every group
-        self._pool = pool = ProcessPoolExecutor(max_workers=min(self.workers, max(1, len(tasks))),
-                                                mp_context=ctx, max_tasks_per_child=1)
-        futures = {pool.submit(fn, *args): k for k, args in enumerate(tasks)}
-        pending = set(futures)
-        finished_all = False
+        queue = list(enumerate(tasks))[::-1]
+        running = self._running
         try:
-            while pending:
-                finished, pending = wait(pending, return_when=FIRST_COMPLETED)
-                for fut in finished:
-                    k = futures[fut]
+            while queue or running:
+                while queue and len(running) < self.workers:
+                    k, args = queue.pop()
+                    recv, send = ctx.Pipe(duplex=False)
+                    proc = ctx.Process(target=_child, args=(send, fn, args), name=f"task-{k}")
+                    proc.start()
+                    send.close()
+                    running[k] = (proc, recv)
+                waitables = [w for proc, recv in running.values() for w in (recv, proc.sentinel)]
+                ready = set(mp_connection.wait(waitables))
+                for k, (proc, recv) in list(running.items()):
+                    if recv not in ready and proc.sentinel not in ready:
+                        continue
+                    message = None
                     try:
-                        yield k, fut.result(), None
-                    except BrokenProcessPool:
-                        yield k, None, "a worker process died (killed, out of memory or crashed)"
-                    except Exception as exc:  # the task raised: report, go on with the rest
-                        yield k, None, one_line(exc)
-            finished_all = True
+                        if recv.poll():
+                            message = recv.recv()
+                    except (EOFError, OSError):
+                        message = None
+                    if message is None and proc.is_alive():
+                        continue   # the pipe woke us but the result is not complete yet
+                    proc.join()
+                    recv.close()
+                    del running[k]
+                    if message is None:
+                        yield k, None, _death(proc)
+                    elif message[0] == "ok":
+                        yield k, message[1], None
+                    else:
+                        yield k, None, message[1]
         finally:
-            self.close(stop_running=not finished_all)
+            self.close()
 
     def close(self, stop_running: bool = True):
-        """Drop the tasks not started; with ``stop_running`` also end the running workers."""
-        pool, self._pool = self._pool, None
-        if pool is None:
-            return
-        workers = list((getattr(pool, "_processes", None) or {}).values())
-        pool.shutdown(wait=not stop_running, cancel_futures=True)
-        if stop_running:
-            for proc in workers:  # our own children, by their process objects
-                if proc.is_alive():
-                    proc.terminate()
-            for proc in workers:
-                proc.join(timeout=10)
+        """End the running workers (SIGTERM: they stop at their next sample step)."""
+        running, self._running = dict(self._running), {}
+        for proc, _ in running.values():
+            if proc.is_alive():
+                proc.terminate()
+        for proc, recv in running.values():
+            proc.join(timeout=30)
+            if proc.is_alive():
+                proc.kill()
+                proc.join()
+            recv.close()
 
 
 @dataclass(frozen=True)

@@ -19,6 +19,10 @@ No Taichi here.
 
 from __future__ import annotations
 
+import contextlib
+import os
+import re
+import shutil
 import subprocess
 from pathlib import Path
 
@@ -28,6 +32,7 @@ from . import __version__
 from .frame import Box, Frame
 
 SCHEMA_VERSION = 1
+DISK_RESERVE_MB = int(os.environ.get("ACTIVEGRAN_DISK_RESERVE_MB", "32"))
 
 
 class RunFileError(ValueError):
@@ -64,6 +69,25 @@ def _series(group, name, shape_tail, dtype):
     return g
 
 
+def _free_bytes(path: Path) -> int:
+    try:
+        return shutil.disk_usage(path.parent).free
+    except OSError:
+        return 1 << 62   # unknown: let the write itself tell
+
+
+def _series_datasets(f) -> dict:
+    """{"observables/mu/value": dataset, ...}: every resizable (time-series) dataset."""
+    out = {}
+
+    def visit(name, obj):
+        if hasattr(obj, "maxshape") and obj.maxshape and obj.maxshape[0] is None:
+            out[name] = obj
+
+    f.visititems(visit)
+    return out
+
+
 def _append(g, value, step, time):
     n = g["value"].shape[0]
     for key, v in (("value", value), ("step", step), ("time", time)):
@@ -72,45 +96,121 @@ def _append(g, value, step, time):
         ds[n] = v
 
 
+def _skeleton(f, config_toml, seed, diameter, mass, attrs):
+    """H5MD metadata, fixed per-grain data and parameters of a new run file."""
+    h = f.create_group("h5md")
+    h.attrs["version"] = np.array([1, 1])
+    h.attrs["activegran_schema"] = SCHEMA_VERSION
+    h.create_group("author").attrs["name"] = "activegran user"
+    c = h.create_group("creator")
+    c.attrs["name"] = "activegran"
+    c.attrs["version"] = __version__
+    grains = f.create_group("particles/grains")
+    box = grains.create_group("box")
+    box.attrs["dimension"] = 2
+    box.attrs["boundary"] = np.array([b"periodic", b"periodic"])
+    box.attrs["lees_edwards"] = "image above shifted by edges[1,0] along x"
+    grains.create_dataset("diameter", data=np.asarray(diameter, dtype="f8"))
+    grains.create_dataset("mass", data=np.asarray(mass, dtype="f8"))
+    p = f.create_group("parameters")
+    p.create_dataset("config", data=config_toml)
+    p.create_dataset("version", data=__version__)
+    p.create_dataset("git_commit", data=git_commit())
+    p.create_dataset("seed", data=int(seed))
+    for k, v in (attrs or {}).items():
+        p.attrs[k] = v
+    f.create_group("observables")
+    f.attrs["status"] = "running"
+
+
 class RunWriter:
     """Writes one system's run file.  Use as a context manager or call :meth:`close`."""
 
     def __init__(self, path, config_toml: str, seed: int, diameter, mass, attrs: dict | None = None):
         h5py = _h5py()
         self.path = Path(path)
-        self.path.parent.mkdir(parents=True, exist_ok=True)
-        try:
-            self.f = h5py.File(self.path, "w")
-        except OSError as exc:
-            raise RunFileError(f"cannot write {self.path}: {exc}") from None
-        f = self.f
-        h = f.create_group("h5md")
-        h.attrs["version"] = np.array([1, 1])
-        h.attrs["activegran_schema"] = SCHEMA_VERSION
-        h.create_group("author").attrs["name"] = "activegran user"
-        c = h.create_group("creator")
-        c.attrs["name"] = "activegran"
-        c.attrs["version"] = __version__
-        grains = f.create_group("particles/grains")
-        box = grains.create_group("box")
-        box.attrs["dimension"] = 2
-        box.attrs["boundary"] = np.array([b"periodic", b"periodic"])
-        box.attrs["lees_edwards"] = "image above shifted by edges[1,0] along x"
-        grains.create_dataset("diameter", data=np.asarray(diameter, dtype="f8"))
-        grains.create_dataset("mass", data=np.asarray(mass, dtype="f8"))
-        p = f.create_group("parameters")
-        p.create_dataset("config", data=config_toml)
-        p.create_dataset("version", data=__version__)
-        p.create_dataset("git_commit", data=git_commit())
-        p.create_dataset("seed", data=int(seed))
-        for k, v in (attrs or {}).items():
-            p.attrs[k] = v
-        f.create_group("observables")
-        f.attrs["status"] = "running"
+        # the skeleton is written under a temporary name and renamed once flushed: a kill
+        # at any moment leaves at ``path`` either nothing or a file that opens
+        tmp = self.path.with_name(self.path.name + ".new")
+        self.f = None
         self.n = len(diameter)
+        try:
+            self.path.parent.mkdir(parents=True, exist_ok=True)
+            free = _free_bytes(self.path)
+            if free < DISK_RESERVE_MB * 2**20:
+                raise RunFileError(f"cannot start {self.path}: only {free / 2**20:.1f} MB left on "
+                                   f"its disk (activegran keeps {DISK_RESERVE_MB} MB free, "
+                                   f"ACTIVEGRAN_DISK_RESERVE_MB): make room and rerun")
+            with h5py.File(tmp, "w") as f:
+                _skeleton(f, config_toml, seed, diameter, mass, attrs)
+            os.replace(tmp, self.path)
+            self.f = h5py.File(self.path, "r+")
+        except OSError as exc:
+            tmp.unlink(missing_ok=True)
+            raise RunFileError(f"cannot write {self.path}: {exc}") from None
+
+    @classmethod
+    def reopen(cls, path, rows: dict):
+        """Continue a run file from a checkpoint: every series is cut back to its length
+        ``rows[name]`` at the checkpoint (series begun later are emptied), so a resumed run
+        appends exactly what the uninterrupted one would have written."""
+        h5py = _h5py()
+        self = cls.__new__(cls)
+        self.path = Path(path)
+        try:
+            self.f = h5py.File(self.path, "r+")
+        except OSError as exc:
+            raise RunFileError(f"cannot reopen {self.path} to resume it: {exc}") from None
+        f = self.f
+        for name, ds in _series_datasets(f).items():
+            n = int(rows.get(name, 0))
+            if ds.shape[0] < n:
+                f.close()
+                raise RunFileError(
+                    f"{self.path}: {name} has {ds.shape[0]} rows, fewer than the {n} at the "
+                    f"checkpoint (the file lost data): cannot resume it; rerun from the start")
+            ds.resize(n, axis=0)
+        if "summary" in f:
+            del f["summary"]
+        f.attrs["status"] = "running"
+        if "failure" in f.attrs:
+            del f.attrs["failure"]
+        self.n = int(f["particles/grains/diameter"].shape[0])
         f.flush()
+        return self
+
+    def rows(self) -> dict:
+        """Length of every time series now (stored in checkpoints)."""
+        return {name: int(ds.shape[0]) for name, ds in _series_datasets(self.f).items()}
+
+    @contextlib.contextmanager
+    def _writing(self):
+        """Every write: first the free-space guard (HDF5 files that hit a full disk are
+        left unreadable, so we stop while ``DISK_RESERVE_MB`` are still free), then h5py's
+        write errors (disk full, quota, I/O) as one-line RunFileErrors."""
+        if self.f is None:
+            raise RunFileError(f"cannot write {self.path}: it is closed after a write error")
+        free = _free_bytes(self.path)
+        if free < DISK_RESERVE_MB * 2**20:
+            raise RunFileError(
+                f"cannot write {self.path}: only {free / 2**20:.1f} MB left on its disk "
+                f"(activegran keeps {DISK_RESERVE_MB} MB free, ACTIVEGRAN_DISK_RESERVE_MB): "
+                f"make room and rerun; every frame written before is kept")
+        try:
+            yield
+        except (OSError, RuntimeError) as exc:
+            self._broken = True
+            text = str(exc)
+            reason = re.search(r"error message = '([^']*)'", text)
+            why = reason.group(1) if reason else (text.splitlines()[0] if text else "I/O error")
+            raise RunFileError(f"cannot write {self.path}: {why} (disk full?); the frames "
+                               f"flushed before may be lost with it") from None
 
     def append_frame(self, step, time, box: Box, arrays: dict):
+        with self._writing():
+            self._append_frame(step, time, box, arrays)
+
+    def _append_frame(self, step, time, box: Box, arrays: dict):
         grains = self.f["particles/grains"]
         _append(_series(grains["box"], "edges", (2, 2), "f8"), box.edges(), step, time)
         shapes = {"position": ((self.n, 2), "f8"), "velocity": ((self.n, 2), "f8"),
@@ -122,6 +222,10 @@ class RunWriter:
         self.f.flush()
 
     def append_observables(self, step, time, values: dict):
+        with self._writing():
+            self._append_observables(step, time, values)
+
+    def _append_observables(self, step, time, values: dict):
         obs = self.f["observables"]
         for name, v in values.items():
             v = np.asarray(v)
@@ -129,6 +233,10 @@ class RunWriter:
         self.f.flush()
 
     def write_summary(self, summary: dict, status: str = "complete"):
+        with self._writing():
+            self._write_summary(summary, status)
+
+    def _write_summary(self, summary: dict, status: str):
         g = self.f.require_group("summary")
         for k, v in summary.items():
             if k in g:
@@ -137,14 +245,23 @@ class RunWriter:
         self.f.attrs["status"] = status
         self.f.flush()
 
-    def set_status(self, status: str):
-        self.f.attrs["status"] = status
-        self.f.flush()
+    def set_status(self, status: str, failure: str | None = None):
+        """``running``, ``interrupted`` (checkpoint written, resumable), ``complete`` or
+        ``failed`` (with the one-line ``failure`` message)."""
+        with self._writing():
+            self.f.attrs["status"] = status
+            if failure is not None:
+                self.f.attrs["failure"] = failure
+            self.f.flush()
 
     def close(self):
-        if self.f:
-            self.f.close()
-            self.f = None
+        f, self.f = self.f, None
+        if f:
+            try:
+                f.close()
+            except (OSError, RuntimeError):
+                if not getattr(self, "_broken", False):
+                    raise
 
     def __enter__(self):
         return self
@@ -154,26 +271,187 @@ class RunWriter:
 
 
 # ------------------------------------------------------------------------- readers
-def open_run(path):
-    """Open a run file read-only, with one-line errors for missing/corrupt/foreign files."""
+# Damage inside a file (a bad B-tree, heap or object header, a member missing, data cut
+# short) comes out of h5py as KeyError, OSError, RuntimeError, ValueError, TypeError or
+# IndexError, raised wherever a member is opened or read; RunFile turns them into one
+# RunFileError naming the file and the member.
+_H5_ERRORS = (KeyError, OSError, RuntimeError, ValueError, TypeError, IndexError)
+# what every run file holds from its creation on (RunWriter.__init__)
+REQUIRED_MEMBERS = ("particles/grains/diameter", "parameters/config", "observables")
+
+
+def _detail(exc: BaseException) -> str:
+    text = " ".join(str(exc).split()).strip("'\"")
+    return text or type(exc).__name__
+
+
+class RunFile:
+    """A run file open for reading, or a group or dataset of it (what :func:`open_run` returns).
+
+    It is used as the h5py object it wraps (``f["a/b"]``, ``in``, ``get``, iteration,
+    ``attrs``, ``shape``, slicing, ``with``), but a member that is missing or damaged
+    raises a one-line :class:`RunFileError` naming the file and the member instead of
+    h5py's KeyError/OSError/RuntimeError.  ``.h5`` is the h5py object itself.
+    """
+
+    __slots__ = ("h5", "path", "name")
+
+    def __init__(self, obj, path, name: str = "/"):
+        self.h5, self.path, self.name = obj, Path(path), name
+
+    def _read(self, what: str, fn, *args):
+        try:
+            return fn(*args)
+        except RunFileError:
+            raise
+        except _H5_ERRORS as exc:
+            raise RunFileError(
+                f"{self.path} is damaged or incomplete: cannot read {what} ({_detail(exc)})"
+            ) from None
+
+    def _member(self, key) -> str:
+        key = key.decode(errors="replace") if isinstance(key, bytes) else str(key)
+        return key if key.startswith("/") else f"{self.name.rstrip('/')}/{key}"
+
+    def _wrap(self, obj, name: str):
+        h5py = _h5py()
+        if isinstance(obj, (h5py.Group, h5py.Dataset)):
+            return RunFile(obj, self.path, name)
+        return obj
+
+    def __getitem__(self, key):
+        if isinstance(key, (str, bytes)):
+            name = self._member(key)
+            return self._wrap(self._read(name, self.h5.__getitem__, key), name)
+        return self._read(self.name, self.h5.__getitem__, key)  # a dataset's values
+
+    def get(self, key, default=None):
+        name = self._member(key)
+        return self._wrap(self._read(name, self.h5.get, key, default), name)
+
+    def __contains__(self, key) -> bool:
+        return self._read(self._member(key), self.h5.__contains__, key)
+
+    def keys(self) -> list:
+        return self._read(f"the members of {self.name}", list, self.h5)
+
+    def __iter__(self):
+        return iter(self.keys())
+
+    def __len__(self) -> int:
+        return self._read(self.name, len, self.h5)
+
+    def values(self) -> list:
+        return [self[k] for k in self.keys()]
+
+    def items(self) -> list:
+        return [(k, self[k]) for k in self.keys()]
+
+    @property
+    def attrs(self) -> _RunFileAttrs:
+        return _RunFileAttrs(self)
+
+    def __array__(self, dtype=None, copy=None):
+        return np.asarray(self[()], dtype=dtype)
+
+    def __getattr__(self, attr):  # shape, dtype, ndim, size, maxshape, visititems, ...
+        if attr.startswith("__") or attr in RunFile.__slots__:
+            raise AttributeError(attr)
+        return self._read(self.name, getattr, self.h5, attr)
+
+    def __bool__(self) -> bool:
+        return bool(self.h5)
+
+    def __repr__(self) -> str:
+        return f"<activegran run file {self.path} {self.name}>"
+
+    def close(self):
+        h5py = _h5py()
+        (self.h5 if isinstance(self.h5, h5py.File) else self.h5.file).close()
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+
+
+class _RunFileAttrs:
+    """The attributes of a :class:`RunFile` member, with the same one-line errors."""
+
+    __slots__ = ("node",)
+
+    def __init__(self, node: RunFile):
+        self.node = node
+
+    def _read(self, fn, *args):
+        return self.node._read(f"the attributes of {self.node.name}", fn, *args)
+
+    def __getitem__(self, key):
+        return self._read(self.node.h5.attrs.__getitem__, key)
+
+    def get(self, key, default=None):
+        return self._read(self.node.h5.attrs.get, key, default)
+
+    def __contains__(self, key) -> bool:
+        return self._read(self.node.h5.attrs.__contains__, key)
+
+    def keys(self) -> list:
+        return self._read(list, self.node.h5.attrs)
+
+    def __iter__(self):
+        return iter(self.keys())
+
+    def __len__(self) -> int:
+        return len(self.keys())
+
+    def items(self) -> list:
+        return [(k, self[k]) for k in self.keys()]
+
+
+def open_run(path) -> RunFile:
+    """Open a run file read-only, with one-line errors for missing/corrupt/foreign files.
+
+    Checks the schema version and the members every run file has; what is read later
+    through the returned :class:`RunFile` raises :class:`RunFileError` when damaged.
+    """
     h5py = _h5py()
     p = Path(path)
     if not p.exists():
         raise RunFileError(f"{p} does not exist")
+    if p.is_dir():
+        raise RunFileError(f"{p} is a directory, not a run file: give a .h5 file written by activegran")
     try:
-        f = h5py.File(p, "r")
-    except OSError:
-        raise RunFileError(f"{p} is not a readable HDF5 file (truncated or corrupt?)") from None
-    if "h5md" not in f or f["h5md"].attrs.get("activegran_schema") is None:
-        f.close()
-        raise RunFileError(f"{p} is not an activegran run file (no /h5md activegran schema)")
-    schema = int(f["h5md"].attrs["activegran_schema"])
-    if schema != SCHEMA_VERSION:
-        f.close()
+        raw = h5py.File(p, "r")
+    except OSError as exc:
         raise RunFileError(
-            f"{p} has schema version {schema}; this activegran reads version {SCHEMA_VERSION}"
-        )
+            f"{p} is not a readable HDF5 file (truncated or corrupt?): {_detail(exc)}") from None
+    f = RunFile(raw, p)
+    try:
+        _check_run_file(f, p)
+    except BaseException:
+        raw.close()
+        raise
     return f
+
+
+def _check_run_file(f: RunFile, p: Path):
+    schema = f["h5md"].attrs.get("activegran_schema") if "h5md" in f else None
+    if schema is None:
+        raise RunFileError(f"{p} is not an activegran run file (no /h5md activegran schema)")
+    schema = np.asarray(schema)
+    if schema.shape != () or schema.dtype.kind not in "iu":
+        raise RunFileError(f"{p} has an activegran schema version that is not an integer: not an "
+                           "activegran run file, or a damaged one")
+    schema = int(schema)
+    if schema != SCHEMA_VERSION:
+        raise RunFileError(
+            f"{p} has schema version {schema}; this activegran reads version {SCHEMA_VERSION}: "
+            "read it with the activegran that wrote it"
+        )
+    missing = [m for m in REQUIRED_MEMBERS if m not in f]
+    if missing:
+        raise RunFileError(f"{p} is damaged or incomplete: it has no /{', /'.join(missing)}")
 
 
 def read_summary(path) -> dict:

@@ -15,24 +15,40 @@ in the same kernel launches (they must agree on ``config.SHARED_KEYS``).
    and the kymograph line every ``run.kymograph_interval`` (all in strain);
 4. summary (SPEC 6): samples after ``run.transient_strain`` are averaged, with
    block-average errors over ``run.error_blocks`` blocks.
+
+Nothing lost (see :mod:`activegran.checkpoint`): with ``checkpoint=PATH`` the whole
+state is saved atomically every ``checkpoint_every`` wall-clock seconds, at the end
+of the preparation and on SIGINT/SIGTERM (then :class:`Interrupted` is raised and
+the run files say ``interrupted``); :meth:`Simulation.from_checkpoint` continues
+bit for bit.  Every sample step checks each system (non-finite state, overlaps,
+list or cell overflow, barostat runaway): a failing system is stopped and its run
+file marked ``failed`` with a one-line reason while the others go on; when every
+system has failed, :class:`SimulationError` is raised.
 """
 
 from __future__ import annotations
 
+import contextlib
 import math
+import signal
+import threading
 import time as _time
+import tomllib
+from contextlib import contextmanager as contextlib_contextmanager
 from dataclasses import dataclass, field
+from pathlib import Path
 
 import numpy as np
 
-from . import backend, geometry, stats, units
-from .config import SHARED_KEYS, SHARED_SECTIONS, Config, to_dict
+from . import backend, checkpoint, geometry, stats, units
+from .config import SHARED_KEYS, SHARED_SECTIONS, Config, from_dict, to_dict
 from .frame import Box, Frame
 from .preparation import initial_state
 
 DZ_BINS = np.linspace(-3.0, 3.0, 25)   # per-grain delta_Z histogram (SPEC 6)
 DZ_NEAR_TWO = 0.25                      # |delta_Z_i - 2| below this counts as "near 2"
 MAX_OVERLAP = 0.05                      # [d]: far from the rigid limit (k_n = 1e4 P: ~1e-4)
+RUNAWAY_PHI = (0.01, 0.95)              # area fractions outside: the box exploded or collapsed
 
 SUMMARY_KEYS = (
     "inertial_number", "activity", "mu", "phi", "coordination", "sliding_fraction",
@@ -43,6 +59,14 @@ SUMMARY_KEYS = (
 
 class SimulationError(RuntimeError):
     """The dynamics went wrong (one-line message naming step, system and cause)."""
+
+
+class Interrupted(KeyboardInterrupt):
+    """SIGINT/SIGTERM stopped the run after a checkpoint (``str``: what to do next)."""
+
+    def __init__(self, message: str, signum: int = signal.SIGINT):
+        super().__init__(message)
+        self.signum = signum
 
 
 def _flat(cfg: Config) -> dict:
@@ -77,6 +101,7 @@ class _Track:
     last_acc: np.ndarray | None = None
     last_acc_steps: int = 0
     done: bool = False
+    failed: str | None = None
 
 
 class Simulation:
@@ -133,6 +158,13 @@ class Simulation:
         self.started = False
         self.step_count = 0
         self.tracks: list[_Track] = []
+        self.failures: dict[int, str] = {}   # system -> one-line reason it was stopped
+        self.writers = [None] * len(configs)
+        self.outputs: list[str | None] = [None] * len(configs)
+        self.checkpoint_path: Path | None = None
+        self._prep_done = 0                  # preparation steps taken
+        self._resume_rows = None             # per system: run-file rows at the checkpoint
+        self._signal = None
 
     def _load_all(self):
         e = self.engine
@@ -150,18 +182,21 @@ class Simulation:
         duration = self.configs[0].preparation.duration
         steps = int(math.ceil(duration / self.dt))
         bar = _bar(progress, steps, "compress")
+        if bar is not None:
+            bar.update(self._prep_done)
         chunk = 256
-        done = 0
-        while done < steps:
-            n = min(chunk, steps - done)
+        while self._prep_done < steps:
+            n = min(chunk, steps - self._prep_done)
             for _ in range(n):
                 self.engine.step()
-            done += n
+            self._prep_done += n
             if bar is not None:
                 bar.update(n)
+            self._check_health(stage="preparation")
+            if self._prep_done < steps:
+                self._checkpoint_due()
         if bar is not None:
             bar.close()
-        self._check_health(stage="preparation")
         inst = self.engine.instant()
         from .engine import INSTANT
 
@@ -173,6 +208,7 @@ class Simulation:
             kinetic_energy=inst[:, q["kinetic_energy"]].copy(),
         )
         self.prepared = True
+        self._checkpoint_due(force=True)
         return self.preparation_result
 
     def start_shear(self):
@@ -227,52 +263,191 @@ class Simulation:
         return tracks
 
     def run(self, strain: float | None = None, outputs=None, progress: bool = False,
-            callback=None) -> list[dict]:
+            callback=None, checkpoint=None, checkpoint_every: float = 300.0) -> list[dict | None]:
         """Prepare (if needed), shear to ``strain`` (default ``run.strain``) and summarise.
 
         outputs: one path per system (or None): H5MD run files.
         callback(sim, step): called after every sample step (live views, tests).
-        Returns one summary dict per system (keys: ``SUMMARY_KEYS`` and ``*_err``).
+        checkpoint: path of the checkpoint file (None: no checkpoints), rewritten every
+        ``checkpoint_every`` seconds of wall-clock time (0: at every sample step).
+        Returns one summary dict per system (keys: ``SUMMARY_KEYS`` and ``*_err``); None
+        for a system that failed (its reason in ``self.failures``).  Raises
+        :class:`SimulationError` when every system failed, :class:`Interrupted` on
+        SIGINT/SIGTERM.
         """
-        from .io import RunWriter
-
         if outputs is not None and len(outputs) != self.systems:
             raise ValueError(f"{len(outputs)} output paths for {self.systems} systems")
-        if not self.prepared:
-            self.prepare(progress=progress)
-        if not self.started:
-            self.start_shear()
-        self.tracks = self._make_tracks(strain)
-        writers = [None] * self.systems
         if outputs is not None:
-            for b, path in enumerate(outputs):
-                if path is None:
-                    continue
-                cfg = self.configs[b]
-                writers[b] = RunWriter(
-                    path, cfg.to_toml(), cfg.system.seed, self.states[b]["diameter"],
-                    self.states[b]["mass"],
-                    attrs=dict(time_step=self.dt, shear_rate=self.derived[b].shear_rate,
-                               preparation_area_fraction=float(self.preparation_result["area_fraction"][b]),
-                               preparation_coordination=float(self.preparation_result["coordination"][b])),
-                )
-        self.writers = writers
-        try:
-            self._loop(progress, callback)
-            summaries = [self.summary(b) for b in range(self.systems)]
-            for b, w in enumerate(writers):
-                if w is not None:
-                    w.write_summary(summaries[b])
-        except BaseException:
-            for w in writers:
-                if w is not None:
-                    w.set_status("failed")
-            raise
-        finally:
-            for w in writers:
-                if w is not None:
-                    w.close()
+            self.outputs = [None if o is None else str(o) for o in outputs]
+        self.checkpoint_path = Path(checkpoint) if checkpoint is not None else None
+        self.checkpoint_every = float(checkpoint_every)
+        self._last_checkpoint = _time.perf_counter()
+        with self._signals_stop():
+            try:
+                self._open_writers()
+                if not self.prepared:
+                    self.prepare(progress=progress)
+                for b, w in enumerate(self.writers):
+                    if w is not None:
+                        w.f["parameters"].attrs.update(
+                            preparation_area_fraction=float(self.preparation_result["area_fraction"][b]),
+                            preparation_coordination=float(self.preparation_result["coordination"][b]))
+                if not self.started:
+                    self.start_shear()
+                    self.tracks = self._make_tracks(strain)
+                    for b, why in self.failures.items():   # failed in the preparation
+                        self.tracks[b].done, self.tracks[b].failed = True, why
+                self._loop(progress, callback)
+                summaries = [None if self.tracks[b].failed else self.summary(b)
+                             for b in range(self.systems)]
+                for w, s in zip(self.writers, summaries):
+                    if w is not None and s is not None:
+                        w.write_summary(s)
+            except Interrupted:
+                self._mark_files("interrupted")
+                raise
+            except BaseException as exc:
+                self._mark_files("failed", _one_line(exc))
+                raise
+            finally:
+                for w in self.writers:
+                    if w is not None:
+                        with contextlib.suppress(OSError, RuntimeError):
+                            w.close()
+                self.writers = [None] * self.systems
+        if self.failures and len(self.failures) == self.systems:
+            raise SimulationError(self.failures[min(self.failures)])
+        if self.checkpoint_path is not None and not self.failures:
+            self.checkpoint_path.unlink(missing_ok=True)   # finished: nothing to resume
         return summaries
+
+    def _mark_files(self, status: str, why: str | None = None):
+        """Best effort (the disk may be full): the open run files' status, failed ones kept."""
+        for b, w in enumerate(self.writers):
+            if w is not None and w.f is not None and b not in self.failures:
+                with contextlib.suppress(OSError, RuntimeError, ValueError):
+                    w.set_status(status, why)
+
+    def _open_writers(self):
+        """Run files: new ones, or (resuming) the old ones cut back to the checkpoint."""
+        from .io import RunWriter
+
+        for b, path in enumerate(self.outputs):
+            if path is None or self.writers[b] is not None:
+                continue
+            if self._resume_rows is not None:
+                if b in self.failures:
+                    continue   # stays marked failed, with its reason
+                self.writers[b] = RunWriter.reopen(path, self._resume_rows[b])
+                continue
+            cfg = self.configs[b]
+            self.writers[b] = RunWriter(
+                path, cfg.to_toml(), cfg.system.seed, self.states[b]["diameter"],
+                self.states[b]["mass"],
+                attrs=dict(time_step=self.dt, shear_rate=self.derived[b].shear_rate))
+        self._resume_rows = None
+
+    # ------------------------------------------------------------------ checkpoints
+    @contextlib_contextmanager
+    def _signals_stop(self):
+        """SIGINT/SIGTERM: finish the present step, checkpoint, raise Interrupted."""
+        if threading.current_thread() is not threading.main_thread():
+            yield
+            return
+
+        def handler(signum, frame):
+            self._signal = signum
+
+        old = {sig: signal.signal(sig, handler) for sig in (signal.SIGINT, signal.SIGTERM)}
+        try:
+            yield
+        finally:
+            for sig, h in old.items():
+                signal.signal(sig, h)
+
+    def _checkpoint_due(self, force: bool = False):
+        """Write the checkpoint when its interval is up, when forced, or on a signal."""
+        signum, self._signal = self._signal, None
+        path = self.checkpoint_path
+        if path is not None and (signum is not None or force or _time.perf_counter()
+                                 - self._last_checkpoint >= self.checkpoint_every):
+            self.save_checkpoint(path)
+            self._last_checkpoint = _time.perf_counter()
+        if signum is not None:
+            name = signal.Signals(signum).name
+            where = (f"step {self.step_count} of the shear" if self.started
+                     else f"step {self._prep_done} of the preparation")
+            if path is None:
+                raise Interrupted(f"{name}: stopped at {where} (no checkpoint was asked for)",
+                                  signum)
+            first = next((o for o in self.outputs if o), None)
+            how = f"activegran run --resume {first}" if first else f"Simulation.from_checkpoint({path})"
+            raise Interrupted(f"{name}: stopped at {where}; checkpoint {path}; continue with {how}",
+                              signum)
+
+    def save_checkpoint(self, path):
+        """The whole state (engine fields, loop position, samples, run-file rows) to ``path``."""
+        tracks, arrays = [], []
+        for t in self.tracks:
+            keys, table = checkpoint.pack_samples(t.samples)
+            tracks.append(dict(total_steps=t.total_steps, obs_every=t.obs_every,
+                               frame_every=t.frame_every, kymo_every=t.kymo_every,
+                               last_acc_steps=t.last_acc_steps, done=t.done, failed=t.failed,
+                               has_last_acc=t.last_acc is not None, sample_keys=keys))
+            nb = self.engine.nbins
+            arrays.append(dict(
+                samples=table,
+                hist_x=np.array(t.hist_x, dtype=np.int64).reshape(-1, nb),
+                hist_v=np.array(t.hist_v, dtype=np.int64).reshape(-1, nb),
+                dz_hist=np.array(t.dz_hist, dtype=np.int64).reshape(-1, len(DZ_BINS) - 1),
+                last_acc=np.zeros(0) if t.last_acc is None else t.last_acc))
+        prep = getattr(self, "preparation_result", None)
+        host = dict(
+            prepared=self.prepared, started=self.started, step_count=self.step_count,
+            prep_done=self._prep_done, failures={str(b): m for b, m in self.failures.items()},
+            strain=self.engine.strain.to_numpy().tolist() if self.started else [0.0] * self.systems,
+            preparation_result=None if prep is None else {k: v.tolist() for k, v in prep.items()},
+            tracks=tracks,
+            rows=[None if w is None or w.f is None else w.rows() for w in self.writers],
+        )
+        checkpoint.write(path, dict(
+            host=host, configs=[c.to_toml() for c in self.configs], outputs=self.outputs,
+            engine=self.engine.snapshot(), tracks=arrays if self.tracks else [{}] * self.systems))
+
+    @classmethod
+    def from_checkpoint(cls, path, threads: int | None = None) -> Simulation:
+        """The Simulation saved in ``path``; ``run(checkpoint=path)`` continues it bit for bit
+        (into the run files it was writing, cut back to the checkpoint)."""
+        state = checkpoint.read(path)
+        try:
+            configs = [from_dict(tomllib.loads(t)) for t in state["configs"]]
+        except (tomllib.TOMLDecodeError, ValueError) as exc:
+            raise checkpoint.RunFileError(f"{path}: its config is not valid here ({exc})") from None
+        sim = cls(configs, threads=threads)
+        try:
+            sim.engine.restore(state["engine"])
+        except ValueError as exc:
+            raise checkpoint.RunFileError(f"{path}: {exc}") from None
+        h = state["host"]
+        sim.prepared, sim.started = bool(h["prepared"]), bool(h["started"])
+        sim.step_count, sim._prep_done = int(h["step_count"]), int(h["prep_done"])
+        sim.failures = {int(b): m for b, m in h["failures"].items()}
+        if h["preparation_result"] is not None:
+            sim.preparation_result = {k: np.array(v) for k, v in h["preparation_result"].items()}
+        sim.tracks = []
+        for meta, arr in zip(h["tracks"], state["tracks"]):
+            t = _Track(total_steps=meta["total_steps"], obs_every=meta["obs_every"],
+                       frame_every=meta["frame_every"], kymo_every=meta["kymo_every"],
+                       last_acc_steps=meta["last_acc_steps"], done=meta["done"],
+                       failed=meta["failed"])
+            t.samples = checkpoint.unpack_samples(meta["sample_keys"], arr["samples"])
+            t.hist_x, t.hist_v = list(arr["hist_x"]), list(arr["hist_v"])
+            t.dz_hist = list(arr["dz_hist"])
+            t.last_acc = np.array(arr["last_acc"]) if meta["has_last_acc"] else None
+            sim.tracks.append(t)
+        sim.outputs = list(state["outputs"])
+        sim._resume_rows = [r or {} for r in h["rows"]]
+        return sim
 
     def _loop(self, progress, callback):
         e = self.engine
@@ -280,13 +455,17 @@ class Simulation:
         longest = max(t.total_steps for t in tracks)
         bar = _bar(progress, longest, "shear")
         t0 = _time.perf_counter()
+        n = n0 = self.step_count
         last_bar = t0
-        last_count = 0
-        for b in range(self.systems):
-            self._sample(b, record=False)
-            self._save_frame(b)
-        n = 0
-        while n < longest:
+        last_count = n
+        if bar is not None:
+            bar.update(n)
+        if n == 0:
+            for b in range(self.systems):
+                if not tracks[b].failed:
+                    self._sample(b, record=False)
+                    self._save_frame(b)
+        while n < longest and not all(t.done for t in tracks):
             nxt = longest
             for t in tracks:
                 if not t.done:
@@ -312,6 +491,7 @@ class Simulation:
             self._check_health(stage="shear")
             if callback is not None:
                 callback(self, n)
+            self._checkpoint_due()
             now = _time.perf_counter()
             if bar is not None and (now - last_bar > 0.5 or n == longest):
                 bar.update(n - last_count)
@@ -320,7 +500,7 @@ class Simulation:
                 if s0 is not None:
                     bar.set_postfix(strain=f"{s0['strain']:.2f}", mu=f"{s0['mu']:.3f}",
                                     phi=f"{s0['phi']:.3f}",
-                                    steps_s=f"{n / max(now - t0, 1e-9):.0f}")
+                                    steps_s=f"{(n - n0) / max(now - t0, 1e-9):.0f}")
                 last_bar = now
         if bar is not None:
             bar.close()
@@ -383,7 +563,7 @@ class Simulation:
         t.hist_x.append(self._hist_x[b].copy())
         t.hist_v.append(self._hist_v[b].copy())
         t.dz_hist.append(dz_hist)
-        w = self.writers[b] if hasattr(self, "writers") else None
+        w = self.writers[b]
         if w is not None:
             obs = dict(sample)
             obs.pop("time")
@@ -408,7 +588,7 @@ class Simulation:
         )
 
     def _save_frame(self, b: int):
-        w = self.writers[b] if hasattr(self, "writers") else None
+        w = self.writers[b]
         if w is None:
             return
         fr = self.frame(b)
@@ -419,7 +599,7 @@ class Simulation:
             contact_count=e.contacts.to_numpy()[b], sliding_count=e.sliding.to_numpy()[b]))
 
     def _save_kymograph(self, b: int):
-        w = self.writers[b] if hasattr(self, "writers") else None
+        w = self.writers[b]
         if w is None:
             return
         from .render.kymograph import kymograph_line
@@ -429,32 +609,80 @@ class Simulation:
         w.append_observables(fr.step, fr.time, {"kymograph": line.astype(np.float32)})
 
     def _check_health(self, stage: str):
+        """Stop every system in trouble (see :meth:`_fail`); raise when none is left."""
         from .engine import FLAG_CELL_OVERFLOW, FLAG_NEIGHBOUR_OVERFLOW
 
         e = self.engine
         flags = e.flags.to_numpy()
         inst = e.instant()
-        steps = e.steps.to_numpy()
         overlap = e.largest_overlap()
+        from .engine import Q
+
         for b in range(self.systems):
-            where = f"system {b} at step {int(steps[b])} ({stage})"
+            if b in self.failures:
+                continue
             if flags[b] & FLAG_NEIGHBOUR_OVERFLOW:
-                raise SimulationError(
-                    f"{where}: a grain has more than engine.neighbour_capacity = "
-                    f"{e.C} neighbours: raise it, or the packing collapsed (time step too large?)")
-            if flags[b] & FLAG_CELL_OVERFLOW:
-                raise SimulationError(
-                    f"{where}: a neighbour cell overflowed: the box grew or collapsed "
-                    f"(barostat runaway?)")
-            if overlap[b] > MAX_OVERLAP:
-                raise SimulationError(
-                    f"{where}: two grains overlap by {overlap[b]:.3g} d (> {MAX_OVERLAP} d): "
-                    f"the grains are too soft or the time step too large "
-                    f"(contact.stiffness, run.time_step_fraction)")
-            if not np.all(np.isfinite(inst[b])):
-                raise SimulationError(
-                    f"{where}: non-finite stress or velocity: time step too large "
-                    f"(run.time_step_fraction) or unstable barostat")
+                counts = e.nb_n.to_numpy()[b]
+                self._fail(b, stage, f"grain {int(np.argmax(counts))} has more than "
+                           f"engine.neighbour_capacity = {e.C} neighbours: raise it, or the packing "
+                           f"collapsed (time step too large?)")
+            elif flags[b] & FLAG_CELL_OVERFLOW:
+                self._fail(b, stage, "a neighbour cell overflowed: the packing collapsed "
+                           "(barostat runaway or time step too large?)")
+            elif not np.all(np.isfinite(inst[b])):
+                x, u = e.x.to_numpy()[b], e.u.to_numpy()[b]
+                bad = np.flatnonzero(~(np.isfinite(x).all(axis=1) & np.isfinite(u).all(axis=1)))
+                who = f"grain {bad[0]} has a non-finite position or velocity" if len(bad) else \
+                    "the stress or box became non-finite"
+                self._fail(b, stage, f"{who}: time step too large (run.time_step_fraction) "
+                           f"or unstable barostat (barostat.relaxation_time)")
+            elif overlap[b] > MAX_OVERLAP:
+                i, j, ov = self._worst_pair(b)
+                self._fail(b, stage, f"grains {i} and {j} overlap by {ov:.3g} d (largest so far "
+                           f"{overlap[b]:.3g} d > {MAX_OVERLAP} d): the grains are too soft or "
+                           f"the time step too large (contact.stiffness, run.time_step_fraction)")
+            elif not RUNAWAY_PHI[0] < inst[b, Q.area_fraction] < RUNAWAY_PHI[1]:
+                phi = inst[b, Q.area_fraction]
+                how = "exploded" if phi <= RUNAWAY_PHI[0] else "collapsed"
+                self._fail(b, stage, f"barostat runaway: the box {how} (area fraction {phi:.3g}, "
+                           f"L_x = {inst[b, Q.box_lx]:.4g}, L_y = {inst[b, Q.box_ly]:.4g}): "
+                           f"barostat.relaxation_time too short or the time step too large")
+        if len(self.failures) == self.systems:
+            raise SimulationError(self.failures[min(self.failures)])
+
+    def _fail(self, b: int, stage: str, why: str):
+        """Stop system b (its fields freeze), mark its run file failed; the others go on."""
+        cfg = self.configs[b]
+        step = int(self.engine.steps.to_numpy()[b])
+        where = f"step {step} of the {stage}"
+        if stage == "shear":
+            where += f", strain {float(self.engine.strain.to_numpy()[b]):.4g}"
+        msg = (f"system {b} (I = {cfg.flow.inertial_number:g}, A = {cfg.flow.activity:g}) "
+               f"failed at {where}: {why}")
+        self.failures[b] = msg
+        self.engine.set_system(b, running=0)
+        if b < len(self.tracks):
+            self.tracks[b].done, self.tracks[b].failed = True, msg
+        w = self.writers[b]
+        if w is not None and w.f is not None:
+            w.set_status("failed", msg)
+
+    def _worst_pair(self, b: int) -> tuple[int, int, float]:
+        """The listed pair of system b that overlaps most now: (i, j, overlap [d])."""
+        e = self.engine
+        x, d = e.x.to_numpy()[b], e.diameter.to_numpy()[b]
+        nb, nn = e.nb.to_numpy()[b], e.nb_n.to_numpy()[b]
+        kk, mm = e.nb_k.to_numpy()[b].astype(float), e.nb_m.to_numpy()[b].astype(float)
+        used = np.arange(nb.shape[1])[None, :] < nn[:, None]
+        i = np.broadcast_to(np.arange(len(x))[:, None], nb.shape)[used]
+        j, kk, mm = nb[used], kk[used], mm[used]
+        if len(i) == 0:
+            return -1, -1, 0.0
+        dx = x[i, 0] - x[j, 0] - kk * float(e.offset[b]) - mm * float(e.lx[b])
+        dy = x[i, 1] - x[j, 1] - kk * float(e.ly[b])
+        ov = 0.5 * (d[i] + d[j]) - np.hypot(dx, dy)
+        k = int(np.nanargmax(ov)) if np.any(np.isfinite(ov)) else 0
+        return int(i[k]), int(j[k]), float(ov[k])
 
     # ------------------------------------------------------------------ summary
     def summary(self, b: int = 0) -> dict:
@@ -485,6 +713,11 @@ class Simulation:
         out["time_step"] = self.dt
         out["shear_rate"] = self.derived[b].shear_rate
         return out
+
+
+def _one_line(exc: BaseException) -> str:
+    text = str(exc).strip().splitlines()
+    return f"{type(exc).__name__}: {text[0]}" if text else type(exc).__name__
 
 
 def _barostat_coefficient(cfg, derived) -> float:

@@ -95,6 +95,10 @@ DEFAULT_BATCH = 8
 DEFAULT_RATE = 4e6   # particle-steps/s of this project's 2-core machine (batched), for estimates
 COMPILE_S = 15.0     # Taichi compile + start-up per group [s], for estimates
 HISTOGRAM = "dz_hist"
+CHECKPOINT_EVERY = 300.0  # wall-clock seconds between checkpoints of a running group
+MAX_POINTS = 100_000  # points of one sweep file, counted before any is made
+MAX_WORKERS = 4096    # workers, threads (as engine.threads)
+SLURM_INT_MAX = 2**31 - 1
 
 
 class SweepError(ConfigError):
@@ -161,10 +165,10 @@ def _flatten(table: dict, where: str) -> dict:
     return out
 
 
-def _int_option(body: dict, key: str, where: str, lo: int, default: int) -> int:
+def _int_option(body: dict, key: str, where: str, lo: int, default: int, hi: int = MAX_WORKERS) -> int:
     v = body.get(key, default)
-    if isinstance(v, bool) or not isinstance(v, int) or v < lo:
-        raise SweepError(f"{where}.{key} must be an integer >= {lo}, got {v!r}")
+    if isinstance(v, bool) or not isinstance(v, int) or not lo <= v <= hi:
+        raise SweepError(f"{where}.{key} must be an integer in [{lo}, {hi}], got {cfgmod.show(v)}")
     return v
 
 
@@ -187,23 +191,25 @@ def _options(body: dict) -> SweepOptions:
         if key not in fields:
             raise SweepError(f"unknown option sweep.slurm.{key}: allowed {', '.join(sorted(fields))}")
         default = fields[key].default
-        if isinstance(default, str):
-            ok = isinstance(v, str)
+        if isinstance(default, str):  # one printable line (it goes into an sbatch header)
+            ok = isinstance(v, str) and v.isprintable()
         elif isinstance(default, tuple):
-            ok = isinstance(v, list) and all(isinstance(x, str) for x in v)
+            ok = isinstance(v, list) and all(isinstance(x, str) and x.isprintable() for x in v)
             v = tuple(v) if ok else v
         elif isinstance(default, int):
-            ok = isinstance(v, int) and not isinstance(v, bool) and v >= 0
+            ok = isinstance(v, int) and not isinstance(v, bool) and 0 <= v <= SLURM_INT_MAX
         else:
-            ok = isinstance(v, (int, float)) and not isinstance(v, bool) and v >= 0
+            ok = (isinstance(v, (int, float)) and not isinstance(v, bool) and 0 <= v < math.inf
+                  and (not isinstance(v, int) or v <= SLURM_INT_MAX))
         if not ok:
-            raise SweepError(f"sweep.slurm.{key} = {v!r} is not a valid {type(default).__name__}")
+            kind = "list of strings" if isinstance(default, tuple) else type(default).__name__
+            raise SweepError(f"sweep.slurm.{key} = {cfgmod.show(v)} is not a valid {kind}")
         slurm[key] = v
     opts = SweepOptions(
         executor=executor,
         workers=_int_option(body, "workers", "sweep", 0, 0),
         threads=_int_option(body, "threads", "sweep", 0, 0),
-        batch=_int_option(body, "batch", "sweep", 1, DEFAULT_BATCH),
+        batch=_int_option(body, "batch", "sweep", 1, DEFAULT_BATCH, MAX_POINTS),
         slurm=SlurmOptions(**slurm),
     )
     if opts.slurm.time_min < 1 or opts.slurm.cpus_per_task < 1 or opts.slurm.array_parallelism < 1:
@@ -211,12 +217,18 @@ def _options(body: dict) -> SweepOptions:
     return opts
 
 
-def _grid_points(grid: dict, where: str) -> list[dict]:
+def _grid_points(grid: dict, where: str, already: int = 0) -> list[dict]:
+    """The points of one [grid] table, counted (with ``already`` others) before any is made."""
     flat = _flatten(grid, where)
     for key, values in flat.items():
         if not isinstance(values, list) or not values:
-            raise SweepError(f"{where}: {key!r} must be a non-empty list of values, got {values!r}")
+            raise SweepError(f"{where}: {key!r} must be a non-empty list of values, got "
+                             f"{cfgmod.show(values)}")
     keys = list(flat)
+    size = math.prod(len(flat[k]) for k in keys)
+    if size + already > MAX_POINTS:
+        raise SweepError(f"{where}: {size:.3g} points bring the sweep above {MAX_POINTS} points: "
+                         "split it into several sweep files")
     return [dict(zip(keys, combo)) for combo in itertools.product(*(flat[k] for k in keys))]
 
 
@@ -251,18 +263,22 @@ def from_dict(data: dict, overrides: dict | list | None = None, source: str = "s
     grids = [grids] if isinstance(grids, dict) else grids
     if not isinstance(grids, list) or not all(isinstance(g, dict) for g in grids):
         raise SweepError(f"{source}: [grid] must be a table or an array of tables [[grid]]")
-    combos: list[dict] = []
-    for n, grid in enumerate(grids):
-        combos += _grid_points(grid, f"[grid] #{n + 1}" if len(grids) > 1 else "[grid]")
     extra = data.get("points", [])
     if not isinstance(extra, list) or not all(isinstance(p, dict) for p in extra):
         raise SweepError(f"{source}: points must be an array of tables [[points]]")
+    if len(extra) > MAX_POINTS:
+        raise SweepError(f"{source}: {len(extra)} [[points]], more than the {MAX_POINTS} one sweep "
+                         "file may hold: split it into several sweeps")
+    combos: list[dict] = []
+    for n, grid in enumerate(grids):
+        combos += _grid_points(grid, f"[grid] #{n + 1}" if len(grids) > 1 else "[grid]",
+                               len(extra) + len(combos))
     combos += [_flatten(p, f"[[points]] #{n + 1}") for n, p in enumerate(extra)]
     if not combos:
         raise SweepError(f"{source}: no points: add a [grid] or [[points]]")
     points: dict[str, Point] = {}
     for values in combos:
-        label = ", ".join(f"{k}={v!r}" for k, v in values.items())
+        label = ", ".join(f"{k}={cfgmod.show(v)}" for k, v in values.items())
         try:
             cfg = cfgmod.from_dict({}, {**base, **values})
         except ConfigError as exc:
@@ -399,26 +415,52 @@ def _set_aside(path: Path, tag: str, name: str | None = None) -> Path:
     raise AssertionError  # pragma: no cover
 
 
+def group_checkpoint(points_dir, point_ids) -> Path:
+    """The checkpoint file of the group made of exactly these points."""
+    digest = hashlib.sha256("\n".join(sorted(point_ids)).encode()).hexdigest()[:12]
+    return Path(points_dir) / f"group-{digest}.ckpt"
+
+
 def run_group(points_dir: str, specs: list[tuple[str, str]], threads: int = 0) -> list[dict]:
     """Worker: advance ``specs`` (``[(point_id, config TOML), ...]``) as one batched Simulation.
 
     Runs in its own process (spawned locally, or a Slurm task) and starts Taichi there.
     Each file is written as ``<id>.h5.part`` and renamed to ``<id>.h5`` once checked.
-    If a batch fails, its points are retried one by one so that one bad point does
-    not sink the others.  Returns ``[{"id", "ok", "message", "seconds"}, ...]``.
+    The group checkpoints itself (``group-<hash>.ckpt``, every ``CHECKPOINT_EVERY`` s):
+    a group killed and started again with the same points continues where it was.
+    A point that fails numerically is stopped and reported while the others go on;
+    if the whole batch fails otherwise, its points are retried one by one so that one
+    bad point does not sink the others.  Returns ``[{"id", "ok", "message", "seconds"}]``.
     """
-    from .simulation import Simulation
+    from .checkpoint import peek
+    from .simulation import Simulation, SimulationError
 
     folder = Path(points_dir)
     folder.mkdir(parents=True, exist_ok=True)
-    cfgs = [cfgmod.from_dict(tomllib.loads(text)) for _, text in specs]
     finals = [folder / f"{pid}.h5" for pid, _ in specs]
     parts = [f.with_name(f.name + ".part") for f in finals]
+    ckpt = group_checkpoint(folder, [pid for pid, _ in specs])
     t0 = time.perf_counter()
+    sim = None
     try:
         with contextlib.redirect_stdout(_stdio.StringIO()):  # keep Taichi's banner out of logs
-            Simulation(cfgs, threads=threads or None).run(outputs=[str(p) for p in parts])
+            if ckpt.exists() and peek(ckpt) is not None and all(p.exists() for p in parts):
+                try:
+                    sim = Simulation.from_checkpoint(ckpt, threads=threads or None)
+                    if [c.to_toml() for c in sim.configs] != [text for _, text in specs]:
+                        sim = None
+                except ValueError:
+                    sim = None
+            if sim is None:
+                ckpt.unlink(missing_ok=True)
+                cfgs = [cfgmod.from_dict(tomllib.loads(text)) for _, text in specs]
+                sim = Simulation(cfgs, threads=threads or None)
+            summaries = sim.run(outputs=[str(p) for p in parts], checkpoint=ckpt,
+                                checkpoint_every=CHECKPOINT_EVERY)
+    except SimulationError:
+        summaries = [None] * len(specs)      # every point failed: each says why below
     except Exception as exc:  # noqa: BLE001 - reported per point, never raised to the pool
+        ckpt.unlink(missing_ok=True)
         if len(specs) > 1:
             return [r for spec in specs for r in run_group(points_dir, [spec], threads)]
         for part, final in zip(parts, finals):
@@ -426,18 +468,22 @@ def run_group(points_dir: str, specs: list[tuple[str, str]], threads: int = 0) -
                 _set_aside(part, "failed", final.name)
         return [dict(id=specs[0][0], ok=False, message=one_line(exc),
                      seconds=time.perf_counter() - t0)]
+    ckpt.unlink(missing_ok=True)
     seconds = time.perf_counter() - t0
     results = []
-    for (pid, text), part, final in zip(specs, parts, finals):
-        _, why = inspect_run_file(part, text)
+    for b, ((pid, text), part, final) in enumerate(zip(specs, parts, finals)):
+        why = None if summaries[b] is not None else (
+            (sim.failures.get(b) if sim is not None else None) or "it failed without a reason")
+        if why is None:
+            _, why = inspect_run_file(part, text)
+            why = None if why is None else f"its run file {why}"
         if why is None:
             os.replace(part, final)
             results.append(dict(id=pid, ok=True, message="", seconds=seconds))
         else:
             kept = _set_aside(part, "failed", final.name) if part.exists() else None
             where = f" (kept as {kept.name})" if kept else ""
-            results.append(dict(id=pid, ok=False, message=f"its run file {why}{where}",
-                                seconds=seconds))
+            results.append(dict(id=pid, ok=False, message=f"{why}{where}", seconds=seconds))
     return results
 
 
@@ -596,8 +642,6 @@ def run(sweep: Sweep, directory, *, options: SweepOptions | None = None, progres
     report = SweepReport(directory, len(sweep.points))
     out = _Output(log)
     with _lock(directory):
-        for stale in sorted(points_dir.glob("*.h5.part")):
-            stale.unlink()  # a killed run's partial file: its point is redone below
         rows: dict[str, dict] = {}
         todo: list[Point] = []
         for p in sweep.points:
@@ -639,6 +683,22 @@ class _Output:
             print(msg, file=sys.stderr, flush=True)
 
 
+def _clear_stale(points_dir: Path, groups):
+    """A killed sweep's leftovers: partial files and checkpoints of groups planned again
+    with the same points are kept (the group continues from its checkpoint), the rest
+    removed (their points are redone)."""
+    keep = set()
+    for g in groups:
+        ckpt = group_checkpoint(points_dir, [p.id for p in g])
+        if ckpt.exists():
+            keep.add(ckpt.name)
+            keep.update(f"{p.file_name}.part" for p in g)
+    for stale in sorted([*points_dir.glob("*.h5.part"), *points_dir.glob("group-*.ckpt"),
+                         *points_dir.glob("*.tmp"), *points_dir.glob("*.new")]):
+        if stale.name not in keep:
+            stale.unlink(missing_ok=True)
+
+
 def _make_executor(opts: SweepOptions, directory: Path, workers: int):
     if opts.executor == "slurm":
         return SlurmExecutor(directory / "slurm", opts.slurm, job_name=f"ag-{directory.name}")
@@ -655,6 +715,7 @@ def _run_points(todo, points_dir, opts, rows, report, index, progress, out: _Out
         workers = opts.workers or cores
         threads = opts.threads or max(1, cores // workers)
     groups = plan_groups(todo, opts.batch, workers)
+    _clear_stale(points_dir, groups)
     by_id = {p.id: p for p in todo}
     tasks = [(str(points_dir), [(p.id, p.toml) for p in g], threads) for g in groups]
     executor = _make_executor(opts, directory, workers)
@@ -764,8 +825,25 @@ def _dry_run(sweep: Sweep, directory: Path, opts: SweepOptions, rate: float) -> 
     return 0
 
 
+def _check_arguments(args):
+    """The numeric flags of ``activegran sweep`` in range (one-line SweepError otherwise)."""
+    for flag, v, lo, hi in (("--workers", args.workers, 0, MAX_WORKERS),
+                            ("--threads", args.threads, 0, MAX_WORKERS),
+                            ("--batch", args.batch, 1, MAX_POINTS),
+                            ("--time-min", args.time_min, 1, SLURM_INT_MAX),
+                            ("--cpus-per-task", args.cpus_per_task, 1, SLURM_INT_MAX),
+                            ("--array-parallelism", args.array_parallelism, 1, SLURM_INT_MAX)):
+        if v is not None and not lo <= v <= hi:
+            raise SweepError(f"{flag} must be an integer in [{lo}, {hi}], got {v}")
+    if args.partition is not None and not args.partition.isprintable():
+        raise SweepError(f"--partition {args.partition!r} must be one printable line")
+    if not 0 < args.rate < math.inf:
+        raise SweepError(f"--rate must be a positive number of particle-steps/s, got {args.rate}")
+
+
 def sweep_main(args) -> int:
     """Run the sweep the parsed arguments describe; 0 when every point is done, 1 if some failed."""
+    _check_arguments(args)
     sweep = load(args.sweep_file, args.set)
     opts = resolve_options(sweep.options, executor=args.executor, workers=args.workers,
                            threads=args.threads, batch=args.batch, partition=args.partition,
@@ -802,6 +880,8 @@ def analyze_main(args) -> int:
     source = Path(args.directory)
     folder = source.parent if source.suffix.lower() == ".csv" else source
     csv_path = source if source.suffix.lower() == ".csv" else source / "index.csv"
+    if csv_path.is_dir():
+        raise SweepError(f"{csv_path} is a directory, not the sweep index: give DIR or DIR/index.csv")
     if not csv_path.is_file():
         raise SweepError(f"{csv_path} does not exist (run activegran sweep first)")
     out = Path(args.output) if args.output else folder / "report"

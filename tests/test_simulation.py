@@ -118,7 +118,7 @@ def test_cli_sweep_dry_run_lists_points(tmp_path, capsys):
 
 def test_cli_bench_prints_json_lines(capsys):
     assert main(["bench", "--sizes", "40", "--batches", "2", "--batch-n", "40",
-                 "--steps", "10"]) == 0
+                 "--steps", "10", "--threads", "0"]) == 0   # 0: no restart of Taichi here
     rows = [json.loads(line) for line in capsys.readouterr().out.splitlines()
             if line.startswith("{")]
     assert [(r["particles"], r["systems"]) for r in rows] == [(40, 1), (40, 2)]

@@ -245,30 +245,35 @@ def test_cli_functions_and_user_errors(finished, tmp_path, capsys):
 
 
 class _FakeSimulation:
-    """Stands in for Simulation in-process: writes small valid run files; A = 0.5 'blows up'."""
+    """Stands in for Simulation in-process: writes small valid run files; a system with
+    A = 0.5 'blows up' (stopped and reported alone, as the real one does)."""
 
     def __init__(self, configs, threads=None):
         self.configs = list(configs)
+        self.failures = {}
 
-    def run(self, outputs):
+    def run(self, outputs, checkpoint=None, checkpoint_every=0.0):
         import numpy as np
 
         from activegran import io
         from activegran.simulation import SimulationError
 
-        bad = any(c.flow.activity == 0.5 for c in self.configs)
-        for cfg, out in zip(self.configs, outputs):
+        summaries = []
+        for b, (cfg, out) in enumerate(zip(self.configs, outputs)):
             with io.RunWriter(out, cfg.to_toml(), cfg.system.seed, np.ones(2), np.ones(2)) as w:
-                if bad:
-                    w.set_status("failed")
+                if cfg.flow.activity == 0.5:
+                    self.failures[b] = f"system {b} failed at step 7 of the shear: non-finite"
+                    w.set_status("failed", self.failures[b])
+                    summaries.append(None)
                     continue
                 summary = {k: 0.25 for k in analysis.REQUIRED_COLUMNS}
                 summary.update(inertial_number=cfg.flow.inertial_number,
                                activity=cfg.flow.activity, dz_hist=np.arange(24))
                 w.write_summary(summary)
-        if bad:
-            raise SimulationError("system 1 at step 7 (shear): non-finite stress\nsecond line")
-        return []
+                summaries.append(summary)
+        if len(self.failures) == len(self.configs):
+            raise SimulationError(self.failures[0])
+        return summaries
 
 
 class _InProcessExecutor:
@@ -291,10 +296,10 @@ def test_failed_points_are_reported_kept_and_retried(tmp_path, monkeypatch):
     report = sweep.run(s, d, options=opts, progress=False, log=messages.append)
     bad = sorted(p.id for p in s.points if p.config.flow.activity == 0.5)
     assert not report.ok and sorted(report.failed) == bad
-    # the batch failed as a whole, then each point was retried alone: the good ones pass
+    # the failing system was stopped alone: the good one of its batch passed
     assert sorted(report.completed) == sorted(p.id for p in s.points if p.id not in bad)
     for pid in bad:
-        assert report.failed[pid] == "SimulationError: system 1 at step 7 (shear): non-finite stress"
+        assert report.failed[pid].startswith("system 1 failed at step 7 of the shear: non-finite")
         assert (d / "points" / f"{pid}.h5.failed-1").exists()
         said = [m for m in messages if m.startswith(f"FAILED {pid}")]
         assert len(said) == 1 and "\n" not in said[0]

@@ -73,12 +73,19 @@ def load_index(path_or_dict) -> dict[str, np.ndarray]:
         if path.is_dir():
             path = path / "index.csv"
         source = str(path)
-        with open(path, newline="") as fh:
-            reader = csv.DictReader(fh)
-            if reader.fieldnames is None:
-                raise ValueError(f"{source}: empty file, no header")
-            rows = list(reader)
-            raw = {name.strip(): [r[name] for r in rows] for name in reader.fieldnames}
+        try:
+            with open(path, newline="") as fh:
+                reader = csv.DictReader(fh)
+                if reader.fieldnames is None:
+                    raise ValueError(f"{source}: empty file, no header")
+                rows = list(reader)
+        except (UnicodeDecodeError, csv.Error) as exc:
+            detail = " ".join(str(exc).split())
+            raise ValueError(f"{source} is not a CSV index written by activegran sweep ({detail}): "
+                             "re-run the sweep to rewrite it") from None
+        except OSError as exc:
+            raise ValueError(f"{source} cannot be read: {exc.strerror or exc}") from None
+        raw = {name.strip(): [r[name] for r in rows] for name in reader.fieldnames}
     for name in REQUIRED_COLUMNS:
         if name not in raw:
             raise ValueError(f"{source}: missing column '{name}'")
@@ -128,7 +135,11 @@ def _histograms(values, source: str) -> np.ndarray:
             except json.JSONDecodeError:
                 raise ValueError(f"{source}: column '{HISTOGRAM_COLUMN}' row {k}: "
                                  "not a JSON list") from None
-        rows.append(None if v is None else np.asarray(v, float).ravel())
+        try:
+            rows.append(None if v is None else np.asarray(v, float).ravel())
+        except (TypeError, ValueError):
+            raise ValueError(f"{source}: column '{HISTOGRAM_COLUMN}' row {k}: "
+                             "not a list of numbers") from None
     lengths = {r.size for r in rows if r is not None}
     if len(lengths) > 1:
         raise ValueError(f"{source}: column '{HISTOGRAM_COLUMN}' has rows of different "

@@ -28,6 +28,7 @@ one-line message naming the problem and its fix, before any picture is made.
 from __future__ import annotations
 
 import argparse
+import math
 import sys
 import tomllib
 from dataclasses import dataclass
@@ -41,6 +42,7 @@ from activegran.frame import Frame
 PICTURE_SUFFIXES = (".png",)
 VIDEO_SUFFIXES = (".mp4", ".gif")
 KYMOGRAPH_FIGURE_INCHES = (8.0, 6.0)
+MIN_WIDTH, MAX_WIDTH = 64, 8192  # pixels of a picture (8192^2 RGB: 200 MB)
 
 
 def add_render_parser(subparsers) -> argparse.ArgumentParser:
@@ -228,9 +230,12 @@ def _flow_section(config_text) -> dict:
         config_text = config_text.decode(errors="replace")
     try:
         flow = tomllib.loads(str(config_text)).get("flow", {})
-    except tomllib.TOMLDecodeError:
+    except ValueError:  # not TOML: the caption goes without I and A
         return {}
-    return {k: float(v) for k, v in flow.items() if k in ("inertial_number", "activity")}
+    if not isinstance(flow, dict):
+        return {}
+    return {k: float(v) for k, v in flow.items() if k in ("inertial_number", "activity")
+            and isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)}
 
 
 # --------------------------------------------------------------------------- outputs
@@ -281,10 +286,12 @@ def render_run(
             "nothing to render: give --snapshot OUT.png, --kymograph OUT.png, "
             "--video OUT.mp4 or --kymograph-video OUT.mp4"
         )
-    if int(width) < 64:
-        raise ValueError(f"--width {width} is too small: use at least 64 pixels")
-    if not fps > 0:
-        raise ValueError(f"--fps {fps} must be positive (e.g. --fps 20)")
+    if int(width) < MIN_WIDTH:
+        raise ValueError(f"--width {width} is too small: use at least {MIN_WIDTH} pixels")
+    if int(width) > MAX_WIDTH:
+        raise ValueError(f"--width {width} is too large: use at most {MAX_WIDTH} pixels")
+    if not 0 < fps < math.inf:
+        raise ValueError(f"--fps {fps} must be a positive number (e.g. --fps 20)")
     if not 0 <= quality <= 10:
         raise ValueError(f"--quality {quality} is outside 0 .. 10 (imageio-ffmpeg's scale; default 8)")
     checks = (("snapshot", "--snapshot", PICTURE_SUFFIXES), ("kymograph", "--kymograph", PICTURE_SUFFIXES),
@@ -302,7 +309,11 @@ def render_run(
         data.require_frames()
     kymo = data.kymograph() if ("kymograph" in paths or "kymograph_video" in paths) else None
     for path in paths.values():
-        path.parent.mkdir(parents=True, exist_ok=True)
+        try:
+            path.parent.mkdir(parents=True, exist_ok=True)
+        except OSError as exc:
+            raise ValueError(f"cannot write {path}: its folder {path.parent} cannot be made "
+                             f"({exc.strerror or exc})") from None
 
     written = {}
     renderer = None

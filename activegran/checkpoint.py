@@ -1,0 +1,173 @@
+"""Checkpoint files: the whole state of a Simulation, written atomically.
+
+A checkpoint (HDF5, ``<run>.ckpt`` next to the run file by default) holds
+
+* ``/engine/<field>``: every Taichi field of the engine (positions, velocities,
+  angles, spins, forces, Verlet lists with their images and tangential
+  histories, cell bins, box, clocks, barostat and locostat state, partial sums,
+  running averages) -- restoring them gives the same steps bit for bit;
+* ``/host``: where the run loop stands (phase, step, preparation progress), the
+  preparation results, and per system the samples and histograms taken so far,
+  the sample/frame schedule, whether it is done or failed, and how many rows
+  each series of its run file had (the resumed run cuts the file back to them);
+* attributes: the config TOML of every system, the output paths, versions.
+
+There is no random-number state to save: the dynamics are deterministic and the
+seed only makes the initial packing, which the checkpoint replaces.
+Writing goes to ``<path>.tmp``, is fsync'ed and renamed over ``<path>``: a
+checkpoint is either the old one or the new one, never half of one.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import os
+from pathlib import Path
+
+import numpy as np
+
+from . import __version__
+from .io import RunFileError, _h5py
+
+CHECKPOINT_SCHEMA = 1
+KIND = "activegran checkpoint"
+
+
+def default_path(run_file) -> Path:
+    """``run.h5`` -> ``run.h5.ckpt``."""
+    p = Path(run_file)
+    return p.with_name(p.name + ".ckpt")
+
+
+def write(path, state: dict):
+    """Write ``state`` (see :func:`read`) to ``path`` atomically."""
+    h5py = _h5py()
+    path = Path(path)
+    tmp = path.with_name(path.name + ".tmp")
+    try:
+        with h5py.File(tmp, "w") as f:
+            f.attrs["kind"] = KIND
+            f.attrs["schema"] = CHECKPOINT_SCHEMA
+            f.attrs["version"] = __version__
+            f.attrs["host"] = json.dumps(state["host"])
+            f.attrs["configs"] = json.dumps(state["configs"])
+            f.attrs["outputs"] = json.dumps(state["outputs"])
+            g = f.create_group("engine")
+            for k, v in state["engine"].items():
+                g.create_dataset(k, data=v)
+            for b, arrays in enumerate(state["tracks"]):
+                t = f.create_group(f"tracks/{b}")
+                for k, v in arrays.items():
+                    t.create_dataset(k, data=v)
+        fd = os.open(tmp, os.O_RDONLY)
+        try:
+            os.fsync(fd)
+        finally:
+            os.close(fd)
+        os.replace(tmp, path)
+        _fsync_dir(path.parent)
+    except (OSError, RuntimeError) as exc:
+        with contextlib.suppress(OSError):
+            tmp.unlink()
+        why = getattr(exc, "strerror", None) or str(exc).splitlines()[0]
+        raise RunFileError(f"cannot write the checkpoint {path}: {why}; "
+                           f"the previous checkpoint (if any) is kept") from None
+
+
+def read(path) -> dict:
+    """The state written by :func:`write`: ``host`` (JSON-able dict), ``configs`` (TOML
+    texts), ``outputs`` (run-file paths or None), ``engine`` and ``tracks`` (arrays)."""
+    h5py = _h5py()
+    path = Path(path)
+    if not path.exists():
+        raise RunFileError(f"no checkpoint {path}: the run cannot be resumed (rerun it)")
+    try:
+        with h5py.File(path, "r") as f:
+            if f.attrs.get("kind") != KIND:
+                raise RunFileError(f"{path} is not an activegran checkpoint")
+            schema = int(f.attrs.get("schema", -1))
+            if schema != CHECKPOINT_SCHEMA:
+                raise RunFileError(f"{path} is a checkpoint of schema {schema}; this "
+                                   f"activegran resumes schema {CHECKPOINT_SCHEMA}")
+            state = dict(
+                host=json.loads(f.attrs["host"]),
+                configs=json.loads(f.attrs["configs"]),
+                outputs=json.loads(f.attrs["outputs"]),
+                engine={k: ds[()] for k, ds in f["engine"].items()},
+            )
+            tracks = f.get("tracks", {})
+            state["tracks"] = [{k: ds[()] for k, ds in tracks[str(b)].items()}
+                               for b in range(len(state["configs"]))]
+    except RunFileError:
+        raise
+    except (OSError, KeyError, ValueError, TypeError) as exc:
+        raise RunFileError(f"{path} is not a readable checkpoint ({type(exc).__name__}: "
+                           f"{str(exc).splitlines()[0] if str(exc) else 'damaged'})") from None
+    return state
+
+
+def peek(path) -> dict | None:
+    """The ``host`` record of a checkpoint (cheap: no arrays), or None if it is unreadable."""
+    h5py = _h5py()
+    try:
+        with h5py.File(path, "r") as f:
+            if f.attrs.get("kind") != KIND or int(f.attrs.get("schema", -1)) != CHECKPOINT_SCHEMA:
+                return None
+            return json.loads(f.attrs["host"])
+    except (OSError, KeyError, ValueError, TypeError):
+        return None
+
+
+def describe(run_file) -> str:
+    """One line on a run file's state: complete, resumable, truncated or failed."""
+    from .io import open_run
+
+    run_file = Path(run_file)
+    ckpt = default_path(run_file)
+    with open_run(run_file) as f:
+        status = str(f.attrs.get("status", "unknown"))
+        failure = str(f.attrs.get("failure", ""))
+        g = f.get("particles/grains")
+        obs = f.get("observables")
+        frames = g["position/value"].shape[0] if g is not None and "position" in g else 0
+        n = g["diameter"].shape[0] if g is not None and "diameter" in g else 0
+        samples = obs["mu/value"].shape[0] if obs is not None and "mu" in obs else 0
+        strain = float(obs["strain/value"][-1]) if samples and "strain" in obs else 0.0
+    host = peek(ckpt) if ckpt.exists() else None
+    where = f"N={n}, {frames} frames, {samples} samples, strain {strain:.3g}"
+    if host is not None:
+        at = (f"strain {max(host['strain']):.3g}" if host["started"]
+              else f"preparation step {host['prep_done']}")
+        resume = f"checkpoint at {at}: activegran run --resume {run_file}"
+    if status == "complete":
+        return f"{run_file}: complete; {where}"
+    if status == "failed":
+        kept = f"; last good {resume}" if host is not None else ""
+        return f"{run_file}: failed ({failure or 'no reason recorded'}); {where}{kept}"
+    if status in ("running", "interrupted"):
+        how = "interrupted" if status == "interrupted" else "killed or still running"
+        if host is not None:
+            return f"{run_file}: resumable ({how}); {where}; {resume}"
+        return (f"{run_file}: truncated ({how}, no checkpoint: rerun it); {where} "
+                f"(every frame written before the end is readable)")
+    return f"{run_file}: status {status!r}; {where}"
+
+
+def _fsync_dir(directory: Path):
+    with contextlib.suppress(OSError):
+        fd = os.open(directory, os.O_RDONLY)
+        try:
+            os.fsync(fd)
+        finally:
+            os.close(fd)
+
+
+def pack_samples(samples: list[dict]) -> tuple[list[str], np.ndarray]:
+    keys = list(samples[0]) if samples else []
+    return keys, np.array([[s[k] for k in keys] for s in samples], dtype=float).reshape(
+        len(samples), len(keys))
+
+
+def unpack_samples(keys, table) -> list[dict]:
+    return [{k: float(v) for k, v in zip(keys, row)} for row in np.asarray(table)]

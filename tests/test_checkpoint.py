@@ -1,0 +1,146 @@
+"""Checkpoint / restart: a resumed run is bit-identical to an uninterrupted one."""
+
+import os
+import signal
+
+import h5py
+import numpy as np
+import pytest
+
+from activegran import checkpoint
+from activegran.config import load
+from activegran.simulation import Interrupted, Simulation
+
+SMALL = {
+    "system.particles": 40, "preparation.duration": 0.6, "flow.inertial_number": 0.1,
+    "flow.activity": 0.4, "run.strain": 0.3, "run.transient_strain": 0.05,
+    "run.observable_interval": 0.01, "run.frame_interval": 0.04,
+    "run.kymograph_interval": 0.02, "run.error_blocks": 4,
+}
+
+
+def small(**kw):
+    return load(overrides={**SMALL, **kw})
+
+
+def series(path) -> dict:
+    """Every dataset of a run file (arrays), the parameters' git/version strings aside."""
+    out = {}
+    with h5py.File(path, "r") as f:
+        def visit(name, obj):
+            if isinstance(obj, h5py.Dataset) and not name.startswith("parameters"):
+                out[name] = obj[()]
+        f.visititems(visit)
+        out["status"] = f.attrs["status"]
+    return out
+
+
+def assert_same_files(a, b):
+    sa, sb = series(a), series(b)
+    assert sorted(sa) == sorted(sb)
+    for k in sa:
+        va, vb = np.asarray(sa[k]), np.asarray(sb[k])
+        assert va.shape == vb.shape, k
+        assert va.tobytes() == vb.tobytes(), k     # bit for bit (NaN-safe)
+
+
+@pytest.fixture(scope="module")
+def reference(tmp_path_factory):
+    d = tmp_path_factory.mktemp("ref")
+    sims = Simulation([small(), small(**{"flow.activity": 0.0, "system.seed": 3})])
+    summaries = sims.run(outputs=[str(d / "a.h5"), str(d / "b.h5")])
+    return d, summaries
+
+
+def _signal_at(step_wanted, signum=signal.SIGTERM):
+    def cb(sim, step):
+        if step >= step_wanted and not getattr(cb, "sent", False):
+            cb.sent = True
+            os.kill(os.getpid(), signum)
+    return cb
+
+
+@pytest.mark.parametrize("stop_at", [0.3, 0.7])
+def test_signal_checkpoint_resume_is_bit_identical(reference, tmp_path, stop_at):
+    ref_dir, ref_summaries = reference
+    outs = [str(tmp_path / "a.h5"), str(tmp_path / "b.h5")]
+    ckpt = tmp_path / "batch.ckpt"
+    sim = Simulation([small(), small(**{"flow.activity": 0.0, "system.seed": 3})])
+    total = sim._make_tracks(None)[0].total_steps
+    with pytest.raises(Interrupted, match="checkpoint"):
+        sim.run(outputs=outs, checkpoint=ckpt, checkpoint_every=1e9,
+                callback=_signal_at(int(stop_at * total)))
+    assert ckpt.exists() and not ckpt.with_name(ckpt.name + ".tmp").exists()
+    with h5py.File(outs[0], "r") as f:
+        assert f.attrs["status"] == "interrupted"
+    resumed = Simulation.from_checkpoint(ckpt)
+    assert resumed.step_count > 0
+    summaries = resumed.run(checkpoint=ckpt)
+    assert not ckpt.exists()                       # complete: nothing left to resume
+    for s, r in zip(summaries, ref_summaries):
+        for k in ("mu", "phi", "coordination", "delta_z", "mu_err"):
+            assert s[k] == r[k]
+    assert_same_files(outs[0], ref_dir / "a.h5")
+    assert_same_files(outs[1], ref_dir / "b.h5")
+
+
+def test_resume_after_a_crash_discards_rows_written_after_the_checkpoint(reference, tmp_path):
+    """A crash between two checkpoints: the file holds more than the checkpoint; resume cuts
+    it back and the result is still the uninterrupted run's."""
+    ref_dir, _ = reference
+    outs = [str(tmp_path / "a.h5"), str(tmp_path / "b.h5")]
+    ckpt = tmp_path / "batch.ckpt"
+    sim = Simulation([small(), small(**{"flow.activity": 0.0, "system.seed": 3})])
+    state = {}
+
+    def crash(s, step):
+        if step > 60 and "saved" not in state:
+            s.save_checkpoint(ckpt)
+            state["saved"] = step
+        elif "saved" in state and step > state["saved"] + 40:
+            raise RuntimeError("simulated crash")
+
+    with pytest.raises(RuntimeError, match="simulated crash"):
+        sim.run(outputs=outs, callback=crash)
+    with h5py.File(outs[0], "r") as f:
+        assert f.attrs["status"] == "failed"
+    Simulation.from_checkpoint(ckpt).run(checkpoint=ckpt)
+    assert_same_files(outs[0], ref_dir / "a.h5")
+    assert_same_files(outs[1], ref_dir / "b.h5")
+
+
+def test_checkpoint_in_preparation_resumes(tmp_path):
+    cfg = small(**{"preparation.duration": 1.0})
+    ref = Simulation(cfg).run(outputs=[str(tmp_path / "ref.h5")])[0]
+    sim = Simulation(cfg)
+    ckpt = tmp_path / "p.ckpt"
+    real_step = sim.engine.step
+    calls = {"n": 0}
+
+    def step_then_signal():
+        calls["n"] += 1
+        if calls["n"] == 700:
+            os.kill(os.getpid(), signal.SIGINT)
+        real_step()
+
+    sim.engine.step = step_then_signal
+    with pytest.raises(Interrupted, match="preparation"):
+        sim.run(outputs=[str(tmp_path / "p.h5")], checkpoint=ckpt)
+    host = checkpoint.peek(ckpt)
+    assert host is not None and not host["prepared"] and host["prep_done"] > 0
+    s = Simulation.from_checkpoint(ckpt).run(checkpoint=ckpt)[0]
+    assert s["mu"] == ref["mu"] and s["phi"] == ref["phi"]
+    assert_same_files(tmp_path / "p.h5", tmp_path / "ref.h5")
+
+
+def test_damaged_checkpoint_is_refused(tmp_path):
+    bad = tmp_path / "x.ckpt"
+    bad.write_bytes(b"\x89HDF\r\n garbage" * 10)
+    with pytest.raises(ValueError, match="not a readable checkpoint"):
+        Simulation.from_checkpoint(bad)
+    with h5py.File(tmp_path / "other.ckpt", "w") as f:
+        f["x"] = 1
+    with pytest.raises(ValueError, match="not an activegran checkpoint"):
+        Simulation.from_checkpoint(tmp_path / "other.ckpt")
+    with pytest.raises(ValueError, match="no checkpoint"):
+        Simulation.from_checkpoint(tmp_path / "missing.ckpt")
