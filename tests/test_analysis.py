@@ -208,6 +208,33 @@ def test_sign_change_located_with_propagated_error():
     assert [round(x, 6) for x, _ in sign_changes(a, np.abs(a - 0.5) - 0.25)] == [0.25, 0.75]
 
 
+def test_delta_z_extrapolated_to_zero_inertial_number():
+    """delta_Z = d0(A) + c sqrt(I): the I -> 0 values are d0, the crossing where d0 turns
+    from negative to positive (the loss of rigidity) is a_iso, every crossing is listed."""
+    from activegran.analysis.fits import extrapolate_delta_z
+
+    rng = np.random.default_rng(11)
+    acts = np.array([0.0, 0.2, 0.4, 0.6, 0.8])
+    d0 = np.array([0.1, -0.3, -0.2, 0.6, 1.2])      # crossings at A = 0.05 and 0.45
+    rows = {"inertial_number": [], "activity": [], "delta_z": [], "delta_z_err": []}
+    for a, d in zip(acts, d0):
+        for i in (0.003, 0.01, 0.03, 0.1):
+            rows["inertial_number"].append(i)
+            rows["activity"].append(a)
+            rows["delta_z"].append(d + 6.0 * np.sqrt(i) + rng.normal(0, 0.01))
+            rows["delta_z_err"].append(0.01)
+    table = {k: np.array(v) for k, v in rows.items()}
+    q = extrapolate_delta_z(table, points=3)
+    assert np.allclose(q["activity"], acts)
+    assert np.all(np.abs(q["delta_z"] - d0) < 4 * q["delta_z_err"])
+    assert np.all(q["delta_z_err"] < 0.05) and np.allclose(q["smallest_i"], 0.003)
+    iso = IsostaticityCrossing().compute_from_index(table)
+    assert [x for x, _ in iso.crossings] == pytest.approx([0.05, 0.45], abs=0.02)
+    assert iso.a_iso == pytest.approx(0.4 + 0.2 * 0.2 / 0.8, abs=0.02)   # d0: -0.2 -> 0.6
+    # at the smallest I alone delta_Z never changes sign here: the extrapolation matters
+    assert not sign_changes(acts, d0 + 6.0 * np.sqrt(0.003))
+
+
 def test_line_root_error_from_covariance():
     rng = np.random.default_rng(6)
     x = np.linspace(0.6, 0.75, 5)

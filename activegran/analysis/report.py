@@ -317,7 +317,7 @@ def make_report(index, out_dir, *, rheology: RheologyFits | None = None,
     qs = quasi_static(table)
     nsd = (normal_stress or NormalStressDifference()).compute(
         qs["activity"], qs["delta_sigma"], qs["delta_sigma_err"], rig.a_t, rig.a_t_err)
-    iso = IsostaticityCrossing().compute(qs["activity"], qs["delta_z"], qs["delta_z_err"])
+    iso = IsostaticityCrossing().compute_from_index(table)
     cv = (constant_volume or ConstantVolume()).compute(table)
     lim = (fluidity_limit or FluidityLimit()).compute(cv.phi, cv.gamma, cv.fluidity,
                                                        cv.fluidity_err)
@@ -384,7 +384,8 @@ def make_report(index, out_dir, *, rheology: RheologyFits | None = None,
         "Normal stress difference at the smallest I per A, with the fit c (A - A_t).",
         lambda f: nsd.plot(f.add_subplot()))
     add("delta_z_of_a.png", (6, 4.5),
-        "Distance to isostaticity delta_Z at the smallest I per A, and where it changes sign.",
+        "Distance to isostaticity delta_Z per A extrapolated to I -> 0 (line in sqrt(I) through "
+        "the 3 smallest I; grey: the smallest I), and where it changes sign.",
         lambda f: iso.plot(f.add_subplot()))
     add("angles_of_a.png", (11, 8),
         "Most probable orientation angles (vs x and vs the non-affine velocity) and "
