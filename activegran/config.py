@@ -243,13 +243,11 @@ def _cross_checks(cfg: Config):
 
 def _clock_checks(cfg: Config):
     """A finite, positive time step and shear rate, and a step count a float64 clock holds."""
-    from .units import shear_rate
+    from .units import collision_time, shear_rate
 
     s, r = cfg.system, cfg.run
     rate = shear_rate(cfg.flow.inertial_number, cfg.flow.pressure, s.density)
-    # dt as units.derive: a fraction of the collision time of two disks of diameter_min
-    dt = r.time_step_fraction * math.pi * math.sqrt(
-        s.density * math.pi * s.diameter_min**2 / 8 / cfg.contact.stiffness)
+    dt = r.time_step_fraction * collision_time(cfg)   # as units.derive
     if not (math.isfinite(dt) and dt > 0):
         raise ConfigError(
             f"the time step from system.diameter_min, system.density and contact.stiffness is "

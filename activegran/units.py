@@ -129,13 +129,17 @@ class Derived:
     cutoff: float
 
 
+def collision_time(cfg) -> float:
+    """t_c = pi sqrt(m_eff/k_n) of the lightest possible pair (two disks of diameter_min),
+    the undamped binary collision time."""
+    m_min = cfg.system.density * math.pi * cfg.system.diameter_min**2 / 4
+    return math.pi * math.sqrt(m_min / 2 / cfg.contact.stiffness)
+
+
 def derive(cfg) -> Derived:
-    """Derived constants.  dt = time_step_fraction * t_c, t_c = pi sqrt(m_eff/k_n) of the
-    lightest possible pair (two disks of diameter_min), the undamped binary collision time."""
+    """Derived constants.  dt = time_step_fraction * t_c (:func:`collision_time`)."""
     s, c = cfg.system, cfg.contact
-    m_min = s.density * math.pi * s.diameter_min**2 / 4
-    m_eff = m_min / 2
-    t_c = math.pi * math.sqrt(m_eff / c.stiffness)
+    t_c = collision_time(cfg)
     rate = shear_rate(cfg.flow.inertial_number, cfg.flow.pressure, s.density)
     if cfg.locostat.reading == "time":
         t_loc = cfg.locostat.constant

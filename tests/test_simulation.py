@@ -113,7 +113,7 @@ def test_config_round_trip_and_file_errors(tmp_path):
 def test_cli_sweep_dry_run_lists_points(tmp_path, capsys):
     assert main(["sweep", "scripts/sweeps/quick.toml", str(tmp_path / "q"), "--dry-run"]) == 0
     out = capsys.readouterr().out
-    assert "24 points (0 done)" in out
+    assert "28 points (0 done)" in out
 
 
 def test_cli_bench_prints_json_lines(capsys):

@@ -896,9 +896,11 @@ class IsostaticityCrossing:
         if self._smallest is not None:
             ax.plot(*self._smallest, "s--", color="0.55", ms=4, mfc="none",
                     label=r"$\delta Z$ at the smallest $I$")
-        for k, (x0, e0) in enumerate(self._crossings):
-            ax.axvline(x0, color="C0", ls="--",
-                       label=rf"$\delta Z = 0$ at $A = {format_pm(x0, e0)}$" if k == 0 else None)
+        for x0, e0 in self._crossings:
+            main = x0 == self.a_iso
+            ax.axvline(x0, color="C3" if main else "C0", ls="--",
+                       label=(rf"$\delta Z = 0$ at $A = {format_pm(x0, e0)}$"
+                              + (" (turns positive)" if main else "")))
         if not self._crossings:
             note_on_axes(ax, self.reason)
         ax.axhline(0, color="0.6", lw=0.8)
