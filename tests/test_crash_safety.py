@@ -20,8 +20,8 @@ from .test_checkpoint import assert_same_files
 
 SETTINGS = {
     "system.particles": 60, "preparation.duration": 1.0, "flow.inertial_number": 0.1,
-    "flow.activity": 0.3, "run.strain": 1.5, "run.transient_strain": 0.2,
-    "run.observable_interval": 0.01, "run.frame_interval": 0.05, "run.error_blocks": 4,
+    "flow.activity": 0.3, "run.strain": 2.5, "run.transient_strain": 0.2,
+    "run.observable_interval": 0.02, "run.frame_interval": 0.1, "run.error_blocks": 4,
 }
 ARGS = [a for k, v in SETTINGS.items() for a in ("--set", f"{k}={v}")]
 
@@ -41,7 +41,7 @@ def kill_after_checkpoint(proc, ckpt, rng, sig=signal.SIGKILL, before=None):
         if ckpt.exists() and (before is None or ckpt.stat().st_mtime_ns != before):
             break
         time.sleep(0.05)
-    time.sleep(rng.uniform(0.0, 1.5))
+    time.sleep(rng.uniform(0.0, 0.8))
     if proc.poll() is not None:
         return False
     proc.send_signal(sig)
