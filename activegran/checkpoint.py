@@ -128,11 +128,10 @@ def describe(run_file) -> str:
     with open_run(run_file) as f:
         status = str(f.attrs.get("status", "unknown"))
         failure = str(f.attrs.get("failure", ""))
-        g = f.get("particles/grains")
-        obs = f.get("observables")
-        frames = g["position/value"].shape[0] if g is not None and "position" in g else 0
-        n = g["diameter"].shape[0] if g is not None and "diameter" in g else 0
-        samples = obs["mu/value"].shape[0] if obs is not None and "mu" in obs else 0
+        g, obs = f["particles/grains"], f["observables"]   # open_run checked both exist
+        frames = g["position/value"].shape[0] if "position" in g else 0
+        n = g["diameter"].shape[0]
+        samples = obs["mu/value"].shape[0] if "mu" in obs else 0
         strain = float(obs["strain/value"][-1]) if samples and "strain" in obs else 0.0
     host = peek(ckpt) if ckpt.exists() else None
     where = f"N={n}, {frames} frames, {samples} samples, strain {strain:.3g}"

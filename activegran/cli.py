@@ -109,7 +109,7 @@ def _run(args) -> int:
 
 
 def _resume(args) -> int:
-    from .checkpoint import default_path, peek
+    from .checkpoint import default_path
     from .io import RunFileError, open_run
     from .simulation import Simulation
 
@@ -127,9 +127,7 @@ def _resume(args) -> int:
             raise UsageError(f"{run_file} is complete: nothing to resume")
         raise RunFileError(f"{run_file} has no checkpoint {ckpt} (status {status}): "
                            f"it cannot be resumed; rerun it")
-    if peek(ckpt) is None:
-        raise RunFileError(f"{ckpt} is not a readable checkpoint of this activegran: rerun the run")
-    sim = Simulation.from_checkpoint(ckpt)
+    sim = Simulation.from_checkpoint(ckpt)   # a damaged or foreign checkpoint: one-line error
     if sim.systems != 1:
         raise UsageError(f"{ckpt} holds a batch of {sim.systems} systems: resume it with "
                          f"activegran sweep (or Simulation.from_checkpoint)")

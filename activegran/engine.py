@@ -741,11 +741,16 @@ class Engine:
         missing = sorted(set(fields) - set(state))
         if missing:
             raise ValueError(f"the checkpoint lacks engine field(s) {', '.join(missing)}")
+        from taichi.lang.matrix import MatrixField
+
         for k, f in fields.items():
             a = np.asarray(state[k])
-            if tuple(a.shape) != tuple(f.to_numpy().shape):
+            shape = tuple(f.shape)
+            if isinstance(f, MatrixField):   # what to_numpy gives: (..., n) or (..., n, m)
+                shape += (f.n,) if f.ndim == 1 else (f.n, f.m)
+            if a.shape != shape:
                 raise ValueError(f"checkpoint field {k} has shape {a.shape}, the engine "
-                                 f"{f.to_numpy().shape}: not a checkpoint of this batch")
+                                 f"{shape}: not a checkpoint of this batch")
             f.from_numpy(a)
 
     def elastic_energy(self) -> np.ndarray:

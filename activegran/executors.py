@@ -120,7 +120,7 @@ class LocalExecutor:
         finally:
             self.close()
 
-    def close(self, stop_running: bool = True):
+    def close(self):
         """End the running workers (SIGTERM: they stop at their next sample step)."""
         running, self._running = dict(self._running), {}
         for proc, _ in running.values():

@@ -76,6 +76,15 @@ def _free_bytes(path: Path) -> int:
         return 1 << 62   # unknown: let the write itself tell
 
 
+def _check_free(path: Path, doing: str, after: str):
+    """Refuse to write while fewer than ``DISK_RESERVE_MB`` are free on ``path``'s disk."""
+    free = _free_bytes(path)
+    if free < DISK_RESERVE_MB * 2**20:
+        raise RunFileError(
+            f"cannot {doing} {path}: only {free / 2**20:.1f} MB left on its disk (activegran "
+            f"keeps {DISK_RESERVE_MB} MB free, ACTIVEGRAN_DISK_RESERVE_MB): {after}")
+
+
 def _series_datasets(f) -> dict:
     """{"observables/mu/value": dataset, ...}: every resizable (time-series) dataset."""
     out = {}
@@ -136,11 +145,7 @@ class RunWriter:
         self.n = len(diameter)
         try:
             self.path.parent.mkdir(parents=True, exist_ok=True)
-            free = _free_bytes(self.path)
-            if free < DISK_RESERVE_MB * 2**20:
-                raise RunFileError(f"cannot start {self.path}: only {free / 2**20:.1f} MB left on "
-                                   f"its disk (activegran keeps {DISK_RESERVE_MB} MB free, "
-                                   f"ACTIVEGRAN_DISK_RESERVE_MB): make room and rerun")
+            _check_free(self.path, "start", "make room and rerun")
             with h5py.File(tmp, "w") as f:
                 _skeleton(f, config_toml, seed, diameter, mass, attrs)
             os.replace(tmp, self.path)
@@ -190,12 +195,7 @@ class RunWriter:
         write errors (disk full, quota, I/O) as one-line RunFileErrors."""
         if self.f is None:
             raise RunFileError(f"cannot write {self.path}: it is closed after a write error")
-        free = _free_bytes(self.path)
-        if free < DISK_RESERVE_MB * 2**20:
-            raise RunFileError(
-                f"cannot write {self.path}: only {free / 2**20:.1f} MB left on its disk "
-                f"(activegran keeps {DISK_RESERVE_MB} MB free, ACTIVEGRAN_DISK_RESERVE_MB): "
-                f"make room and rerun; every frame written before is kept")
+        _check_free(self.path, "write", "make room and rerun; every frame written before is kept")
         try:
             yield
         except (OSError, RuntimeError) as exc:

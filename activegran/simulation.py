@@ -34,7 +34,6 @@ import signal
 import threading
 import time as _time
 import tomllib
-from contextlib import contextmanager as contextlib_contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -42,6 +41,7 @@ import numpy as np
 
 from . import backend, checkpoint, geometry, stats, units
 from .config import SHARED_KEYS, SHARED_SECTIONS, Config, from_dict, to_dict
+from .executors import one_line
 from .frame import Box, Frame
 from .preparation import initial_state
 
@@ -307,7 +307,7 @@ class Simulation:
                 self._mark_files("interrupted")
                 raise
             except BaseException as exc:
-                self._mark_files("failed", _one_line(exc))
+                self._mark_files("failed", one_line(exc))
                 raise
             finally:
                 for w in self.writers:
@@ -348,7 +348,7 @@ class Simulation:
         self._resume_rows = None
 
     # ------------------------------------------------------------------ checkpoints
-    @contextlib_contextmanager
+    @contextlib.contextmanager
     def _signals_stop(self):
         """SIGINT/SIGTERM: finish the present step, checkpoint, raise Interrupted."""
         if threading.current_thread() is not threading.main_thread():
@@ -421,7 +421,7 @@ class Simulation:
         state = checkpoint.read(path)
         try:
             configs = [from_dict(tomllib.loads(t)) for t in state["configs"]]
-        except (tomllib.TOMLDecodeError, ValueError) as exc:
+        except ValueError as exc:  # TOMLDecodeError or ConfigError
             raise checkpoint.RunFileError(f"{path}: its config is not valid here ({exc})") from None
         sim = cls(configs, threads=threads)
         try:
@@ -610,14 +610,12 @@ class Simulation:
 
     def _check_health(self, stage: str):
         """Stop every system in trouble (see :meth:`_fail`); raise when none is left."""
-        from .engine import FLAG_CELL_OVERFLOW, FLAG_NEIGHBOUR_OVERFLOW
+        from .engine import FLAG_CELL_OVERFLOW, FLAG_NEIGHBOUR_OVERFLOW, Q
 
         e = self.engine
         flags = e.flags.to_numpy()
         inst = e.instant()
         overlap = e.largest_overlap()
-        from .engine import Q
-
         for b in range(self.systems):
             if b in self.failures:
                 continue
@@ -713,11 +711,6 @@ class Simulation:
         out["time_step"] = self.dt
         out["shear_rate"] = self.derived[b].shear_rate
         return out
-
-
-def _one_line(exc: BaseException) -> str:
-    text = str(exc).strip().splitlines()
-    return f"{type(exc).__name__}: {text[0]}" if text else type(exc).__name__
 
 
 def _barostat_coefficient(cfg, derived) -> float:

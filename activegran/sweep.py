@@ -432,7 +432,6 @@ def run_group(points_dir: str, specs: list[tuple[str, str]], threads: int = 0) -
     if the whole batch fails otherwise, its points are retried one by one so that one
     bad point does not sink the others.  Returns ``[{"id", "ok", "message", "seconds"}]``.
     """
-    from .checkpoint import peek
     from .simulation import Simulation, SimulationError
 
     folder = Path(points_dir)
@@ -444,8 +443,8 @@ def run_group(points_dir: str, specs: list[tuple[str, str]], threads: int = 0) -
     sim = None
     try:
         with contextlib.redirect_stdout(_stdio.StringIO()):  # keep Taichi's banner out of logs
-            if ckpt.exists() and peek(ckpt) is not None and all(p.exists() for p in parts):
-                try:
+            if ckpt.exists() and all(p.exists() for p in parts):
+                try:   # a damaged or stale checkpoint raises ValueError: start afresh
                     sim = Simulation.from_checkpoint(ckpt, threads=threads or None)
                     if [c.to_toml() for c in sim.configs] != [text for _, text in specs]:
                         sim = None
