@@ -15,7 +15,7 @@ import sys
 import time
 
 
-def _case(n, b, steps, arch, threads):
+def _case(n, b, steps, arch, threads, barrier=None):
     from .config import load
     from .simulation import Simulation
 
@@ -54,6 +54,8 @@ def _case(n, b, steps, arch, threads):
         e.steps.to_numpy()
         per = (time.perf_counter() - t) / 20
         steps = max(20, int(3.0 / max(per, 1e-7)))
+    if barrier is not None:   # concurrent workers: time the same window
+        barrier.wait()
     r0 = e.rebuilds.to_numpy().sum()
     t = time.perf_counter()
     for _ in range(steps):
@@ -69,6 +71,43 @@ def _case(n, b, steps, arch, threads):
     )
 
 
+def _worker(n, b, steps, arch, barrier, queue):
+    """One of ``--workers`` concurrent single-threaded processes (what a sweep runs)."""
+    from . import backend
+
+    try:
+        backend.init(arch=arch, threads=1)
+        queue.put(_case(n, b, steps, arch, 1, barrier))
+    except BaseException as exc:   # noqa: BLE001 - reported by the parent
+        barrier.abort()
+        queue.put(f"{type(exc).__name__}: {exc}")
+
+
+def _concurrent(n, b, steps, arch, workers) -> dict:
+    """``workers`` processes of one thread, each with B systems, timed over the same window:
+    the throughput of a sweep's local executor (one single-threaded worker per core)."""
+    import multiprocessing as mp
+
+    ctx = mp.get_context("spawn")
+    barrier, queue = ctx.Barrier(workers), ctx.Queue()
+    procs = [ctx.Process(target=_worker, args=(n, b, steps, arch, barrier, queue))
+             for _ in range(workers)]
+    for p in procs:
+        p.start()
+    results = [queue.get() for _ in procs]
+    for p in procs:
+        p.join()
+    failed = [r for r in results if isinstance(r, str)]
+    if failed:
+        raise RuntimeError(f"a bench worker failed: {failed[0]}")
+    row = dict(results[0])
+    row.update(threads=1, workers=workers,
+               particle_steps_per_s=round(sum(r["particle_steps_per_s"] for r in results), 1),
+               per_worker=[r["particle_steps_per_s"] for r in results],
+               seconds=max(r["seconds"] for r in results))
+    return row
+
+
 def main(args) -> int:
     from . import backend
 
@@ -76,15 +115,17 @@ def main(args) -> int:
         thread_counts = [int(t) for t in str(args.threads).split(",") if t.strip()]
         sizes = [int(n) for n in args.sizes.split(",") if n.strip()]
         batches = [int(b) for b in args.batches.split(",") if b.strip()]
+        worker_counts = [int(w) for w in str(args.workers).split(",") if w.strip()]
     except ValueError:
-        raise ValueError("--threads, --sizes and --batches are comma-separated integers, e.g. "
-                         "--threads 1,2 --sizes 1000,10000 --batches 8,32") from None
+        raise ValueError("--threads, --sizes, --batches and --workers are comma-separated "
+                         "integers, e.g. --threads 1,2 --sizes 1000,10000 --batches 8,32") from None
     if (any(t < 0 for t in thread_counts) or any(n < 2 for n in sizes)
-            or any(b < 1 for b in batches) or not (sizes or batches)):
+            or any(b < 1 for b in batches) or any(w < 2 for w in worker_counts)
+            or not (sizes or batches)):
         raise ValueError("--threads must be >= 0 (0: all cores), --sizes >= 2, --batches >= 1, "
-                         "and at least one case")
+                         "--workers >= 2, and at least one case")
     if args.arch != "cpu":
-        thread_counts = [0]
+        thread_counts, worker_counts = [0], []
     cases = [(n, 1) for n in sizes] + [(args.batch_n, b) for b in batches]
     rows = []
     for k, threads in enumerate(thread_counts or [0]):
@@ -95,10 +136,16 @@ def main(args) -> int:
             backend.restart(threads=threads or None)
         for n, b in cases:
             row = _case(n, b, args.steps, args.arch, threads)
+            row["workers"] = 1
             rows.append(row)
             print(json.dumps(row), flush=True)
-    print("\n  threads   N x B          particle-steps/s   compile [s]", file=sys.stderr)
+    for workers in worker_counts:
+        for b in batches:
+            row = _concurrent(args.batch_n, b, args.steps, args.arch, workers)
+            rows.append(row)
+            print(json.dumps(row), flush=True)
+    print("\n  workers x threads   N x B          particle-steps/s   compile [s]", file=sys.stderr)
     for r in rows:
-        print(f"  {str(r['threads']):>7}   {r['particles']:>7} x {r['systems']:<4} "
+        print(f"  {r['workers']:>7} x {str(r['threads']):<7}   {r['particles']:>7} x {r['systems']:<4} "
               f"{r['particle_steps_per_s']:>16.3g}   {r['compile_s']:>8.2f}", file=sys.stderr)
     return 0

@@ -58,6 +58,10 @@ def _parser() -> argparse.ArgumentParser:
     b.add_argument("--arch", choices=("cpu", "cuda"), default="cpu")
     b.add_argument("--threads", default="1,2",
                    help="CPU thread counts, measured one after the other in this process (0: all)")
+    b.add_argument("--workers", default="2",
+                   help="also run the --batches cases as this many concurrent single-threaded "
+                        "processes, timed over the same window (a sweep's local executor); "
+                        "comma-separated counts >= 2, '' for none")
 
     from .demo import add_demo_parser
     from .render.commands import add_render_parser

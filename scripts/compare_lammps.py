@@ -104,6 +104,10 @@ def worker(spec: dict) -> dict:
             e.step()
         e.steps.to_numpy()  # sync
         steps = spec["steps"]
+        if spec.get("go"):   # concurrent workers: say ready, then start together
+            Path(spec["go"] + f".ready{spec['worker']}").touch()
+            while not Path(spec["go"]).exists():
+                time.sleep(0.001)
         t0 = time.perf_counter()
         for _ in range(steps):
             e.step()
@@ -128,21 +132,51 @@ def worker(spec: dict) -> dict:
     return out
 
 
-def run_worker(spec: dict, log) -> dict:
-    """This script again, as a subprocess running :func:`worker`; returns its JSON result."""
+def _start_worker(spec: dict) -> subprocess.Popen:
     cmd = [sys.executable, str(Path(__file__).resolve()), "--worker", json.dumps(spec)]
     env = dict(os.environ)
     env.pop("ACTIVEGRAN_THREADS", None)  # the thread count is passed explicitly
-    t0 = time.perf_counter()
-    proc = subprocess.run(cmd, capture_output=True, text=True, env=env)
-    log.write(proc.stdout + proc.stderr)
-    for line in proc.stdout.splitlines()[::-1]:
+    return subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
+
+
+def _worker_result(proc: subprocess.Popen, spec: dict, log, t0: float) -> dict:
+    out, err = proc.communicate()
+    log.write(out + err)
+    for line in out.splitlines()[::-1]:
         if line.startswith(WORKER_TAG):
             res = json.loads(line[len(WORKER_TAG):])
             res["wall_process_s"] = round(time.perf_counter() - t0, 2)
             return res
-    tail = (proc.stderr or proc.stdout).strip().splitlines()[-1:] or ["no output"]
+    tail = (err or out).strip().splitlines()[-1:] or ["no output"]
     raise CompareError(f"activegran worker ({spec['mode']}, {spec['threads']} threads) failed: {tail[0]}")
+
+
+def run_worker(spec: dict, log) -> dict:
+    """This script again, as a subprocess running :func:`worker`; returns its JSON result."""
+    t0 = time.perf_counter()
+    return _worker_result(_start_worker(spec), spec, log, t0)
+
+
+def run_concurrent(spec: dict, workers: int, workdir: Path, log) -> list[dict]:
+    """``workers`` single-threaded subprocesses at once (what a sweep's local executor runs),
+    their timed windows started together (each waits for the file ``go``)."""
+    go = workdir / f"go-{os.getpid()}-{time.monotonic_ns()}"
+    t0 = time.perf_counter()
+    specs = [dict(spec, threads=1, go=str(go), worker=k, packing="") for k in range(workers)]
+    procs = [_start_worker(s) for s in specs]
+    try:
+        while not all(Path(f"{go}.ready{k}").exists() for k in range(workers)):
+            if any(p.poll() is not None for p in procs):
+                break   # one failed before its timing: reported below
+            time.sleep(0.01)
+        go.touch()
+        return [_worker_result(p, s, log, t0) for p, s in zip(procs, specs)]
+    finally:
+        for p in procs:
+            if p.poll() is None:
+                p.kill()
+        for f in [go] + [Path(f"{go}.ready{k}") for k in range(workers)]:
+            f.unlink(missing_ok=True)
 
 
 # ----------------------------------------------------------------------------- LAMMPS side
@@ -373,13 +407,20 @@ def lammps_physics(workdir: Path, cfg, derived, transient: float) -> dict:
 # ----------------------------------------------------------------------------- report
 def print_throughput(rows: list[dict]):
     lam = {r["count"]: r["rate"] for r in rows if r["code"] == "LAMMPS"}
-    print(f"\n{'code':<11} {'ranks/threads':>13} {'N':>7} {'B':>4} {'particle-steps/s':>17} "
+    print(f"\n{'code':<11} {'cores':>5} {'how':<22} {'N':>7} {'B':>4} {'particle-steps/s':>17} "
           f"{'activegran/LAMMPS':>18}")
     for r in rows:
         ratio = ""
         if r["code"] == "activegran" and r["count"] in lam:
             ratio = f"{r['rate'] / lam[r['count']]:.3f}"
-        print(f"{r['code']:<11} {r['count']:>13} {r['n']:>7} {r['b']:>4} {r['rate']:>17.4g} {ratio:>18}")
+        if r["code"] == "LAMMPS":
+            how = f"{r['count']} MPI rank(s)"
+        elif r.get("workers"):
+            how = f"{r['workers']} processes x 1 thread"
+        else:
+            how = f"1 process x {r['count']} thread(s)"
+        print(f"{r['code']:<11} {r['count']:>5} {how:<22} {r['n']:>7} {r['b']:>4} {r['rate']:>17.4g} "
+              f"{ratio:>18}")
 
 
 def print_physics(ag: dict, lm: dict, cfg, strain: float, transient: float):
@@ -423,6 +464,9 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--threads", type=_ints, default=[1, 2], help="activegran thread counts (default 1,2)")
     p.add_argument("--batches", type=_ints, default=[1],
                    help="activegran systems per launch B (extra rows; LAMMPS runs one system)")
+    p.add_argument("--workers", type=_ints, default=[],
+                   help="also run each --batches case as this many concurrent single-threaded "
+                        "activegran processes (a sweep's local executor), e.g. 2")
     p.add_argument("--physics", action="store_true", help="also compare mu, phi, Z in steady state")
     p.add_argument("--no-throughput", action="store_true", help="skip the timing (with --physics)")
     p.add_argument("--strain", type=float, default=4.0, help="sheared strain of --physics (default 4)")
@@ -449,6 +493,8 @@ def check_args(args, cfg):
         raise CompareError("the comparison runs activegran on the CPU (engine.arch = cpu)")
     if args.physics and not 0 <= args.transient < args.strain:
         raise CompareError(f"--transient {args.transient} must lie in [0, --strain {args.strain})")
+    if any(w < 2 for w in args.workers):
+        raise CompareError("--workers counts concurrent processes: each must be >= 2")
     if args.no_throughput and not args.physics:
         raise CompareError("--no-throughput leaves nothing to do without --physics")
 
@@ -520,6 +566,14 @@ def throughput(args, cfg, d, over, steps, lmp, mpirun, workdir, log) -> list[dic
             first = False
             rows.append(dict(code="activegran", count=t, n=n, b=b, rate=res["particle_steps_per_s"],
                              steps=steps, seconds=res["seconds"], detail=res))
+        for w in args.workers:
+            spec = dict(mode="bench", overrides=over, batches=b, steps=steps, warmup=args.warmup)
+            print(f"activegran: {w} concurrent single-threaded workers, B = {b} each, {steps} "
+                  f"steps ...", flush=True)
+            res = run_concurrent(spec, w, workdir, log)
+            rows.append(dict(code="activegran", count=w, workers=w, n=n, b=b,
+                             rate=sum(r["particle_steps_per_s"] for r in res), steps=steps,
+                             seconds=max(r["seconds"] for r in res), detail=res))
     pk = dict(np.load(packing))
     centres = write_data(workdir / "packing.data", pk, cfg, d.shear_rate, args.type_bins)
     script = lammps_input(cfg, d, centres, warmup=args.warmup, steps=steps, physics=False)

@@ -1,6 +1,7 @@
 """The cell-grid Verlet list equals an O(N^2) brute force on sheared boxes (SPEC 4)."""
 
 import numpy as np
+import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
@@ -61,3 +62,24 @@ def test_small_cell_uses_every_cell_once():
     d = np.full(6, 0.9)
     e = make_engine(x, np.zeros((6, 2)), d, (lx, ly), offset=1.1, skin=SKIN)
     assert listed(e) == brute_force(x, d, lx, ly, 1.1)
+
+
+@pytest.mark.parametrize("n", [300, 30_000])   # random sequential addition, jittered lattice
+def test_initial_grains_are_numbered_in_space_order(n):
+    """preparation numbers grains band by band in y, by x within a band (cache locality of the
+    force loop): the same disks as without the numbering, only relabelled."""
+    from activegran import config, preparation
+
+    cfg = config.load(overrides={"system.particles": n})
+    state = preparation.initial_state(cfg)
+    x, side = state["x"], state["box"][1]
+    band = preparation.BAND * cfg.system.diameter_max
+    rows = np.floor((x[:, 1] / side + 0.5) * int(side / band))
+    assert np.all(np.diff(rows) >= 0)
+    same_row = np.diff(rows) == 0
+    assert np.all(np.diff(x[:, 0])[same_row] > 0)
+    # a permutation of what the placement drew: same diameters, masses follow their disks
+    rng = np.random.default_rng(cfg.system.seed)
+    drawn = preparation.draw_diameters(rng, n, cfg.system.diameter_min, cfg.system.diameter_max)
+    np.testing.assert_array_equal(np.sort(state["diameter"]), np.sort(drawn))
+    np.testing.assert_allclose(state["mass"], cfg.system.density * np.pi * state["diameter"] ** 2 / 4)

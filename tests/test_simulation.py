@@ -117,9 +117,13 @@ def test_cli_sweep_dry_run_lists_points(tmp_path, capsys):
 
 
 def test_cli_bench_prints_json_lines(capsys):
-    assert main(["bench", "--sizes", "40", "--batches", "2", "--batch-n", "40",
-                 "--steps", "10", "--threads", "0"]) == 0   # 0: no restart of Taichi here
+    assert main(["bench", "--sizes", "40", "--batches", "2", "--batch-n", "40", "--steps", "10",
+                 "--threads", "0", "--workers", "2"]) == 0   # threads 0: no restart of Taichi here
     rows = [json.loads(line) for line in capsys.readouterr().out.splitlines()
             if line.startswith("{")]
-    assert [(r["particles"], r["systems"]) for r in rows] == [(40, 1), (40, 2)]
+    assert [(r["particles"], r["systems"], r["workers"]) for r in rows] == [
+        (40, 1, 1), (40, 2, 1), (40, 2, 2)]
     assert all(r["particle_steps_per_s"] > 0 and r["steps"] == 10 for r in rows)
+    # two concurrent single-threaded processes: the row is their sum
+    assert len(rows[2]["per_worker"]) == 2 and rows[2]["threads"] == 1
+    assert rows[2]["particle_steps_per_s"] == pytest.approx(sum(rows[2]["per_worker"]), rel=1e-6)
