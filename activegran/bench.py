@@ -1,11 +1,13 @@
 """``activegran bench``: particle-steps per second of the full step, JSON lines out.
 
 Each case builds a Simulation, compresses a loose lattice quickly to a dense
-packing (short, stiff preparation: the timing is of the sheared steady state
-at I = 0.1, not of the preparation), starts shear, runs a warm-up and then
-times ``Engine.step`` alone.  First-call compile time is reported separately
-(``compile_s``: the first call of the step kernel, JIT or offline-cache load; ``setup_s``:
-building the initial packings in numpy, the fields and the first force evaluation).
+packing (short, stiff preparation, the same for every case: the timing is of
+the sheared state at I = 0.1 just after the onset, not of the preparation),
+starts shear, runs a warm-up and then times ``Engine.step`` alone.  First-call
+compile time is reported separately (``compile_s``: the first call of the step
+kernel, JIT or offline-cache load; ``setup_s``: building the initial packings in
+numpy, the fields and the first force evaluation).  ``--workers`` cases run
+several single-threaded processes at once over one timed window (a sweep).
 """
 
 from __future__ import annotations
@@ -21,7 +23,7 @@ def _case(n, b, steps, arch, threads, barrier=None):
 
     cfg = load(overrides={
         "system.particles": n, "engine.arch": arch, "engine.threads": threads,
-        "preparation.area_fraction": 0.5, "preparation.duration": 1.0 if n * b <= 2e5 else 0.3,
+        "preparation.area_fraction": 0.5, "preparation.duration": 1.0,
         "preparation.relaxation_time": 0.1, "flow.inertial_number": 0.1,
     })
     from . import preparation
@@ -62,12 +64,18 @@ def _case(n, b, steps, arch, threads, barrier=None):
         e.step()
     e.steps.to_numpy()
     wall = time.perf_counter() - t
+    from .engine import Q
+
+    inst = e.instant()
     return dict(
         particles=n, systems=b, arch=arch, threads=threads or "all", precision="float64",
         steps=steps, seconds=round(wall, 4),
         particle_steps_per_s=round(n * b * steps / wall, 1),
         rebuilds_per_step=round(float(e.rebuilds.to_numpy().sum() - r0) / (b * steps), 4),
         compile_s=round(compile_s, 3), setup_s=round(setup_s, 3),
+        # the state timed (the same preparation for every case): contacts cost most
+        coordination=round(float(inst[:, Q.coordination].mean()), 4),
+        area_fraction=round(float(inst[:, Q.area_fraction].mean()), 4),
     )
 
 
