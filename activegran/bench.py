@@ -102,7 +102,18 @@ def _concurrent(n, b, steps, arch, workers) -> dict:
              for _ in range(workers)]
     for p in procs:
         p.start()
-    results = [queue.get() for _ in procs]
+    import queue as queue_module
+
+    results = []
+    while len(results) < workers:
+        try:
+            results.append(queue.get(timeout=2.0))
+        except queue_module.Empty:
+            dead = [p for p in procs if p.exitcode not in (None, 0)]
+            if dead:   # killed (out of memory, a signal) before it could report
+                for p in procs:
+                    p.kill()
+                raise RuntimeError(f"a bench worker died (exit code {dead[0].exitcode})") from None
     for p in procs:
         p.join()
     failed = [r for r in results if isinstance(r, str)]
