@@ -16,28 +16,38 @@ import json
 import sys
 import time
 
+# the short, stiff preparation of every bench case (and of scripts/profile_step.py,
+# scripts/compare_lammps.py): a loose lattice compressed quickly to a dense packing
+PREPARATION = {"preparation.area_fraction": 0.5, "preparation.duration": 1.0,
+               "preparation.relaxation_time": 0.1}
 
-def _case(n, b, steps, arch, threads, barrier=None):
+
+def bench_simulation(n, b, arch="cpu", threads=0):
+    """The Simulation of a bench case: B systems of N grains (seeds 1..B), I = 0.1, the bench
+    preparation, initial packings on jittered lattices (fast to set up; random sequential
+    addition where there are too few grains for a lattice at this area fraction)."""
+    from . import preparation
     from .config import load
     from .simulation import Simulation
 
     cfg = load(overrides={
         "system.particles": n, "engine.arch": arch, "engine.threads": threads,
-        "preparation.area_fraction": 0.5, "preparation.duration": 1.0,
-        "preparation.relaxation_time": 0.1, "flow.inertial_number": 0.1,
+        "flow.inertial_number": 0.1, **PREPARATION,
     })
-    from . import preparation
-
-    t0 = time.perf_counter()
     configs = [cfg.replace(system__seed=k + 1) for k in range(b)]
-    limit, preparation.RSA_LIMIT = preparation.RSA_LIMIT, 0   # jittered lattices: fast set-up
+    limit, preparation.RSA_LIMIT = preparation.RSA_LIMIT, 0
     try:
-        sim = Simulation(configs)
+        return Simulation(configs)
     except RuntimeError:   # too few grains for a lattice at this area fraction
         preparation.RSA_LIMIT = limit
-        sim = Simulation(configs)
+        return Simulation(configs)
     finally:
         preparation.RSA_LIMIT = limit
+
+
+def _case(n, b, steps, arch, threads, barrier=None):
+    t0 = time.perf_counter()
+    sim = bench_simulation(n, b, arch, threads)
     setup_s = time.perf_counter() - t0  # initial packings (numpy) + fields + refresh JIT
     e = sim.engine
     t0 = time.perf_counter()

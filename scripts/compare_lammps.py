@@ -41,9 +41,6 @@ import numpy as np
 
 INSTALL_HINT = "pip install 'lammps[mpi]==2025.7.22.4.0'"
 WORKER_TAG = "COMPARE_LAMMPS_RESULT "
-# quick preparation of the throughput cases, as `activegran bench` (dense, not fully at rest)
-BENCH_PREPARATION = {"preparation.area_fraction": 0.5, "preparation.duration": 1.0,
-                     "preparation.relaxation_time": 0.1}
 
 
 class CompareError(RuntimeError):
@@ -75,7 +72,9 @@ def worker(spec: dict) -> dict:
 
     over = dict(spec["overrides"])
     if spec["mode"] == "bench":
-        over.update(BENCH_PREPARATION)
+        from activegran.bench import PREPARATION
+
+        over.update(PREPARATION)   # the quick preparation of activegran bench
     else:
         over.update({"run.strain": spec["strain"], "run.transient_strain": spec["transient"]})
     cfg = load_config(over)

@@ -30,9 +30,7 @@ def phases(n: int, b: int, threads: int, repeats: int) -> list[tuple[str, float]
 
     ti = backend.init(threads=threads)
     import activegran.engine as engine_module
-    from activegran import preparation
-    from activegran.config import load
-    from activegran.simulation import Simulation
+    from activegran.bench import bench_simulation
 
     @ti.data_oriented
     class Profiled(engine_module.Engine):
@@ -76,11 +74,7 @@ def phases(n: int, b: int, threads: int, repeats: int) -> list[tuple[str, float]
             self._phase_totals()
 
     engine_module.Engine = Profiled
-    cfg = load(overrides={"system.particles": n, "preparation.area_fraction": 0.5,
-                          "preparation.duration": 1.0 if n * b <= 2e5 else 0.3,
-                          "preparation.relaxation_time": 0.1, "flow.inertial_number": 0.1})
-    preparation.RSA_LIMIT = 0   # jittered lattices, as activegran bench
-    sim = Simulation([cfg.replace(system__seed=k + 1) for k in range(b)])
+    sim = bench_simulation(n, b)   # the state activegran bench times
     sim.prepare()
     sim.start_shear()
     e = sim.engine

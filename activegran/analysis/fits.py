@@ -865,15 +865,19 @@ class IsostaticityCrossing:
     def crossings(self) -> list[tuple[float, float]]:
         return list(self._crossings)
 
+    def _iso(self) -> tuple[float, float]:
+        """(A, error) of the crossing reported as a_iso: the last rising one, else the first."""
+        if self._rising:
+            return self._rising[-1]
+        return self._crossings[0] if self._crossings else (_NAN, _NAN)
+
     @property
     def a_iso(self) -> float:
-        c = self._rising[-1] if self._rising else (self._crossings[0] if self._crossings else None)
-        return c[0] if c else _NAN
+        return self._iso()[0]
 
     @property
     def a_iso_err(self) -> float:
-        c = self._rising[-1] if self._rising else (self._crossings[0] if self._crossings else None)
-        return c[1] if c else _NAN
+        return self._iso()[1]
 
     @property
     def reason(self) -> str | None:
