@@ -54,6 +54,11 @@ def init(arch: str = "cpu", threads: int | None = None, debug: bool = False):
     if arch == "cpu":
         if threads:
             kwargs["cpu_max_num_threads"] = int(threads)
+        # Taichi splits every CPU loop into one chunk a thread, of at least 512 iterations,
+        # and sizes a loop's tasks itself: both off, so that a loop over a few systems can
+        # give each thread whole systems (Engine "systems" mode); the grain loops set their
+        # chunks themselves (Engine.chunk_grains), other loops get tasks of 32 iterations
+        kwargs.update(make_cpu_multithreading_loop=False, cpu_block_dim_adaptive=False)
         ti.init(arch=ti.cpu, **kwargs)
     else:
         ti.init(arch=ti.cuda, **kwargs)
@@ -73,6 +78,13 @@ def restart(threads: int | None = None):
     _STATE["ti"].reset()
     _STATE.clear()
     return init(arch=arch, threads=threads)
+
+
+def cpu_threads() -> int:
+    """The CPU threads Taichi runs loops on (1 before :func:`init` and on CUDA)."""
+    if _STATE.get("arch") != "cpu":
+        return 1
+    return int(_STATE["ti"].lang.impl.current_cfg().cpu_max_num_threads)
 
 
 def current_arch() -> str | None:

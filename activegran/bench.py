@@ -3,7 +3,7 @@
 Each case builds a Simulation, compresses a loose lattice quickly to a dense
 packing (short, stiff preparation, the same for every case: the timing is of
 the sheared state at I = 0.1 just after the onset, not of the preparation),
-starts shear, runs a warm-up and then times ``Engine.step`` alone.  First-call
+starts shear, runs a warm-up and then times ``Engine.advance`` alone.  First-call
 compile time is reported separately (``compile_s``: the first call of the step
 kernel, JIT or offline-cache load; ``setup_s``: building the initial packings in
 numpy, the fields and the first force evaluation).  ``--workers`` cases run
@@ -16,22 +16,26 @@ import json
 import sys
 import time
 
+from .config import PARALLEL
+
 # the short, stiff preparation of every bench case (and of scripts/profile_step.py,
 # scripts/compare_lammps.py): a loose lattice compressed quickly to a dense packing
 PREPARATION = {"preparation.area_fraction": 0.5, "preparation.duration": 1.0,
                "preparation.relaxation_time": 0.1}
 
 
-def bench_simulation(n, b, arch="cpu", threads=0):
+def bench_simulation(n, b, arch="cpu", threads=0, parallel="auto"):
     """The Simulation of a bench case: B systems of N grains (seeds 1..B), I = 0.1, the bench
     preparation, initial packings on jittered lattices (fast to set up; random sequential
-    addition where there are too few grains for a lattice at this area fraction)."""
+    addition where there are too few grains for a lattice at this area fraction);
+    ``parallel``: engine.parallel."""
     from . import preparation
     from .config import load
     from .simulation import Simulation
 
     cfg = load(overrides={
         "system.particles": n, "engine.arch": arch, "engine.threads": threads,
+        "engine.parallel": parallel,
         "flow.inertial_number": 0.1, **PREPARATION,
     })
     configs = [cfg.replace(system__seed=k + 1) for k in range(b)]
@@ -45,24 +49,22 @@ def bench_simulation(n, b, arch="cpu", threads=0):
         preparation.RSA_LIMIT = limit
 
 
-def _case(n, b, steps, arch, threads, barrier=None):
+def _case(n, b, steps, arch, threads, parallel="auto", barrier=None):
     t0 = time.perf_counter()
-    sim = bench_simulation(n, b, arch, threads)
+    sim = bench_simulation(n, b, arch, threads, parallel)
     setup_s = time.perf_counter() - t0  # initial packings (numpy) + fields + refresh JIT
     e = sim.engine
     t0 = time.perf_counter()
-    e.step()
+    e.advance(1)
     e.steps.to_numpy()
     compile_s = time.perf_counter() - t0  # first call of the step kernel: JIT (or cache load)
     sim.prepare()
     sim.start_shear()
-    for _ in range(50):
-        e.step()
+    e.advance(50)
     e.steps.to_numpy()
     if steps <= 0:  # aim at about 3 s of timing
         t = time.perf_counter()
-        for _ in range(20):
-            e.step()
+        e.advance(20)
         e.steps.to_numpy()
         per = (time.perf_counter() - t) / 20
         steps = max(20, int(3.0 / max(per, 1e-7)))
@@ -70,15 +72,15 @@ def _case(n, b, steps, arch, threads, barrier=None):
         barrier.wait()
     r0 = e.rebuilds.to_numpy().sum()
     t = time.perf_counter()
-    for _ in range(steps):
-        e.step()
+    e.advance(steps)   # as Simulation.run advances between two observations
     e.steps.to_numpy()
     wall = time.perf_counter() - t
     from .engine import Q
 
     inst = e.instant()
     return dict(
-        particles=n, systems=b, arch=arch, threads=threads or "all", precision="float64",
+        particles=n, systems=b, arch=arch, threads=threads or "all", parallel=e.parallel,
+        precision="float64",
         steps=steps, seconds=round(wall, 4),
         particle_steps_per_s=round(n * b * steps / wall, 1),
         rebuilds_per_step=round(float(e.rebuilds.to_numpy().sum() - r0) / (b * steps), 4),
@@ -89,26 +91,26 @@ def _case(n, b, steps, arch, threads, barrier=None):
     )
 
 
-def _worker(n, b, steps, arch, barrier, queue):
+def _worker(n, b, steps, arch, parallel, barrier, queue):
     """One of ``--workers`` concurrent single-threaded processes (what a sweep runs)."""
     from . import backend
 
     try:
         backend.init(arch=arch, threads=1)
-        queue.put(_case(n, b, steps, arch, 1, barrier))
+        queue.put(_case(n, b, steps, arch, 1, parallel, barrier))
     except BaseException as exc:   # noqa: BLE001 - reported by the parent
         barrier.abort()
         queue.put(f"{type(exc).__name__}: {exc}")
 
 
-def _concurrent(n, b, steps, arch, workers) -> dict:
+def _concurrent(n, b, steps, arch, workers, parallel="auto") -> dict:
     """``workers`` processes of one thread, each with B systems, timed over the same window:
     the throughput of a sweep's local executor (one single-threaded worker per core)."""
     import multiprocessing as mp
 
     ctx = mp.get_context("spawn")
     barrier, queue = ctx.Barrier(workers), ctx.Queue()
-    procs = [ctx.Process(target=_worker, args=(n, b, steps, arch, barrier, queue))
+    procs = [ctx.Process(target=_worker, args=(n, b, steps, arch, parallel, barrier, queue))
              for _ in range(workers)]
     for p in procs:
         p.start()
@@ -148,6 +150,10 @@ def main(args) -> int:
     except ValueError:
         raise ValueError("--threads, --sizes, --batches and --workers are comma-separated "
                          "integers, e.g. --threads 1,2 --sizes 1000,10000 --batches 8,32") from None
+    modes = [m.strip() for m in str(args.parallel).split(",") if m.strip()]
+    if not modes or any(m not in PARALLEL for m in modes):
+        raise ValueError(f"--parallel is a comma-separated list of {', '.join(PARALLEL)}, "
+                         f"e.g. --parallel systems,grains")
     if (any(t < 0 for t in thread_counts) or any(n < 2 for n in sizes)
             or any(b < 1 for b in batches) or any(w < 2 for w in worker_counts)
             or not (sizes or batches)):
@@ -164,17 +170,20 @@ def main(args) -> int:
         else:
             backend.restart(threads=threads or None)
         for n, b in cases:
-            row = _case(n, b, args.steps, args.arch, threads)
-            row["workers"] = 1
-            rows.append(row)
-            print(json.dumps(row), flush=True)
+            for mode in modes:
+                row = _case(n, b, args.steps, args.arch, threads, mode)
+                row["workers"] = 1
+                rows.append(row)
+                print(json.dumps(row), flush=True)
     for workers in worker_counts:
         for b in batches:
-            row = _concurrent(args.batch_n, b, args.steps, args.arch, workers)
+            row = _concurrent(args.batch_n, b, args.steps, args.arch, workers, modes[0])
             rows.append(row)
             print(json.dumps(row), flush=True)
-    print("\n  workers x threads   N x B          particle-steps/s   compile [s]", file=sys.stderr)
+    print("\n  workers x threads   N x B          parallel   particle-steps/s   compile [s]",
+          file=sys.stderr)
     for r in rows:
         print(f"  {r['workers']:>7} x {str(r['threads']):<7}   {r['particles']:>7} x {r['systems']:<4} "
-              f"{r['particle_steps_per_s']:>16.3g}   {r['compile_s']:>8.2f}", file=sys.stderr)
+              f"{r['parallel']:<8} {r['particle_steps_per_s']:>16.3g}   {r['compile_s']:>8.2f}",
+              file=sys.stderr)
     return 0

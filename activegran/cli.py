@@ -62,6 +62,9 @@ def _parser() -> argparse.ArgumentParser:
                    help="also run the --batches cases as this many concurrent single-threaded "
                         "processes, timed over the same window (a sweep's local executor); "
                         "comma-separated counts >= 2, '' for none")
+    b.add_argument("--parallel", default="auto",
+                   help="engine.parallel of each case: auto, systems, grains, or a comma-separated "
+                        "list to time each (the --workers cases use the first)")
 
     from .demo import add_demo_parser
     from .render.commands import add_render_parser

@@ -5,7 +5,7 @@
 
 A small packing is prepared briefly (``preparation.duration`` = 5 tau) and sheared
 (:meth:`Simulation.start_shear`); every picture then advances ``S`` steps of
-:meth:`Engine.step` and is drawn by the offscreen
+:meth:`Engine.advance` and is drawn by the offscreen
 :class:`~activegran.render.raster.SnapshotRenderer`, with a caption band holding
 I, A, the strain and the mean over the frame's steps of
 ``mu = -sigma_xy / P``, ``phi`` and ``delta_Z = 3 + zeta - Z`` (SPEC section 6).
@@ -143,8 +143,7 @@ class DemoLoop:
         engine = self.sim.engine
         if not self.paused:
             before, steps_before = engine.acc.to_numpy()[0], int(engine.acc_steps.to_numpy()[0])
-            for _ in range(self.steps_per_frame):
-                engine.step()
+            engine.advance(self.steps_per_frame)
             self.sim._check_health(stage="demo")
             after, steps_after = engine.acc.to_numpy()[0], int(engine.acc_steps.to_numpy()[0])
             if steps_after > steps_before:

@@ -1,8 +1,11 @@
 """The numerical core: B independent sheared systems advanced in the same launches.
 
-Fields all carry a leading system axis ``b``.  One call of :meth:`Engine.step`
-is one velocity-Verlet step for every running system, in this order (each
-numbered phase is one top-level loop of the one ``step`` kernel):
+Fields all carry a leading system axis ``b``.  :meth:`Engine.advance` makes
+velocity-Verlet steps of every running system, each step in this order; with
+``parallel = "grains"`` each numbered phase is one top-level loop of a one-step
+kernel (the per-grain ones parallel over the grains of every system), with
+``"systems"`` one parallel loop hands each thread whole systems, which it takes
+through the phases for many steps in one launch (same numbers, bit for bit):
 
 1. per system: locostat correction from the last step's centre-of-mass
    velocity; barostat box rate from the last step's stress; new box lengths,
@@ -35,6 +38,7 @@ from types import SimpleNamespace
 import numpy as np
 
 from . import backend
+from .config import PARALLEL
 from .geometry import taichi_funcs
 
 ti = backend.init()
@@ -73,6 +77,43 @@ R = SimpleNamespace(**_R)
 MODE_COMPRESS = 0  # isotropic pressure control, no shear, no activity (SPEC 4b)
 MODE_SHEAR = 1     # Lees-Edwards shear, barostat on L_y, activity on (SPEC 4)
 
+# Engine.advance in "systems" mode: at most this many steps, and grain-steps a thread, a launch
+STEPS_PER_LAUNCH = 256
+GRAINS_PER_LAUNCH = 2_000_000
+# grains one thread steps in the time the thread hand-offs of one "grains" step cost
+# (measured on a 2-core VM with B = 1: one thread in "systems" mode and two in "grains" mode
+# are equally fast at N of about 6000; docs/performance.md)
+HANDOFF_GRAINS = 3000
+
+
+def choose_parallel(parallel: str, systems: int, particles: int, arch=None, threads=None) -> str:
+    """How the threads share the work (see :meth:`Engine.advance`).
+
+    ``"auto"``: ``"grains"`` on CUDA; on the CPU whichever keeps more threads busy by a
+    simple model: in ``"systems"`` mode the B systems are dealt out in ceil(B / T) rounds to
+    the T threads; in ``"grains"`` mode each thread steps B N / T grains per step but also
+    waits, at each of four parallel loops, for the others to be woken, worth about
+    :data:`HANDOFF_GRAINS` grains a step in all.
+    """
+    if parallel not in PARALLEL:
+        raise ValueError(f"engine.parallel = {parallel!r}: choose one of {', '.join(PARALLEL)}")
+    if parallel != "auto":
+        return parallel
+    if (arch or backend.current_arch()) != "cpu":
+        return "grains"
+    threads = threads or backend.cpu_threads()
+    busy_systems = systems / -(-systems // threads)
+    share = systems * particles / threads
+    busy_grains = threads * share / (share + HANDOFF_GRAINS)
+    return "systems" if busy_systems >= busy_grains else "grains"
+
+
+def loop_chunk(iterations: int, threads: int) -> int:
+    """Iterations a thread takes of a parallel grain loop: one contiguous chunk each, at least
+    512 (Taichi's own CPU loop splitting, which backend.init switches off, did the same)."""
+    return max(512, -(-iterations // max(1, threads)))
+
+
 FLAG_NEIGHBOUR_OVERFLOW = 1
 FLAG_CELL_OVERFLOW = 2
 
@@ -106,20 +147,26 @@ class Engine:
         histogram_bins: int = 36,
         block_size=None,
         lever_arm="contact_point",
+        parallel="auto",
     ):
         B, N = int(systems), int(particles)
         self.B, self.N = B, N
+        self.parallel = choose_parallel(parallel, B, N)
         self.C = int(neighbour_capacity)
         if block_size is None:
-            # Taichi's CPU backend runs a loop of fewer than ~1000 iterations on one thread:
-            # keep B * N / block_size >= 2048 so that the per-block loops run in parallel,
-            # and blocks as large as that allows (fewer partial sums to add in phase 7).
+            # a thread's share of a grain loop is at least 512 iterations (loop_chunk): keep
+            # B * N / block_size >= 2048 so that the per-block loop runs in parallel, and
+            # blocks as large as that allows (fewer partial sums to add in phase 7).
             if backend.current_arch() == "cpu":
                 block_size = max(1, (B * N) // 2048)
             else:
                 block_size = 32
         self.BS = int(block_size)
         self.NB = (N + self.BS - 1) // self.BS
+        # the "grains" loops on the CPU: one chunk of grains (blocks) a thread (backend.init)
+        self.threads = backend.cpu_threads() if backend.current_arch() == "cpu" else 0
+        self.chunk_grains = loop_chunk(B * N, self.threads)
+        self.chunk_blocks = loop_chunk(B * self.NB, self.threads)
         self.dt = float(time_step)
         self.pressure = float(pressure)
         self.skin = float(skin)
@@ -249,54 +296,89 @@ class Engine:
 
     # ------------------------------------------------------------------ phases
     @ti.func
+    def _each(self, phase: ti.template(), advance: ti.template()):
+        """A per-grain phase (per block of grains: "forces") over every system, in parallel.
+        On the CPU each thread takes one contiguous chunk (see backend.init)."""
+        items = self.B * self.N
+        chunk = self.chunk_grains
+        if ti.static(phase == "forces"):
+            items = self.B * self.NB
+            chunk = self.chunk_blocks
+        if ti.static(self.threads > 0):
+            ti.loop_config(block_dim=1)
+            for t in range(self.threads):
+                lo = ti.min(t * chunk, items)
+                for k in range(lo, ti.min(lo + chunk, items)):
+                    self._one(phase, advance, k)
+        else:
+            for k in range(items):
+                self._one(phase, advance, k)
+
+    @ti.func
+    def _one(self, phase: ti.template(), advance: ti.template(), k):
+        if ti.static(phase == "forces"):
+            self._forces(k // self.NB, k % self.NB, advance)
+        elif ti.static(phase == "drift"):
+            self._drift(k // self.N, k % self.N)
+        elif ti.static(phase == "bin"):
+            self._bin(k // self.N, k % self.N)
+        else:
+            self._list(k // self.N, k % self.N)
+
+    @ti.func
     def _phase_box(self):
         """Phase 1 (per system, serial: B numbers)."""
         ti.loop_config(serialize=True)
         for b in range(self.B):
-            if self.running[b]:
-                dt = self.time_step[None]
-                rate = self.shear_rate[b]
-                # locostat (SPEC 4): exact exponential relaxation of v_cm and of the excursion
-                vcm = ti.Vector([self.inst[b, Q.velocity_cm_x], self.inst[b, Q.velocity_cm_y]])
-                self.drift[b] += dt * vcm
-                self.loco_v[b] = ti.Vector([0.0, 0.0])
-                self.loco_x[b] = ti.Vector([0.0, 0.0])
-                if self.loco_time[b] > 0.0:
-                    c = 1.0 - ti.exp(-dt / self.loco_time[b])
-                    self.loco_v[b] = c * vcm
-                    self.loco_x[b] = c * self.drift[b]
-                    self.drift[b] -= self.loco_x[b]
-                # barostat (SPEC 4): d ln L/dt = (s - P)/(K T_b), integrated exactly over dt
-                sx, sy = 1.0, 1.0
-                if self.baro_coef[b] > 0.0:
-                    if self.mode[b] == MODE_SHEAR:
-                        s = self.inst[b, Q.sigma_yy]
-                        if self.baro_total[b]:
-                            s += self.inst[b, Q.kinetic_yy]
-                        sy = ti.exp(self.baro_coef[b] * (s - self.pressure) * dt)
-                    else:
-                        s = 0.5 * (self.inst[b, Q.sigma_xx] + self.inst[b, Q.sigma_yy])
-                        if self.baro_total[b]:
-                            s += 0.5 * (self.inst[b, Q.kinetic_xx] + self.inst[b, Q.kinetic_yy])
-                        sx = ti.exp(self.baro_coef[b] * (s - self.pressure) * dt)
-                        sy = sx
-                self.scale[b] = ti.Vector([sx, sy])
-                self.lx[b] *= sx
-                self.ly[b] *= sy
-                self.offset[b] *= sx
+            self._box(b)
+
+    @ti.func
+    def _box(self, b):
+        """Phase 1 of system b."""
+        if self.running[b]:
+            dt = self.time_step[None]
+            rate = self.shear_rate[b]
+            # locostat (SPEC 4): exact exponential relaxation of v_cm and of the excursion
+            vcm = ti.Vector([self.inst[b, Q.velocity_cm_x], self.inst[b, Q.velocity_cm_y]])
+            self.drift[b] += dt * vcm
+            self.loco_v[b] = ti.Vector([0.0, 0.0])
+            self.loco_x[b] = ti.Vector([0.0, 0.0])
+            if self.loco_time[b] > 0.0:
+                c = 1.0 - ti.exp(-dt / self.loco_time[b])
+                self.loco_v[b] = c * vcm
+                self.loco_x[b] = c * self.drift[b]
+                self.drift[b] -= self.loco_x[b]
+            # barostat (SPEC 4): d ln L/dt = (s - P)/(K T_b), integrated exactly over dt
+            sx, sy = 1.0, 1.0
+            if self.baro_coef[b] > 0.0:
                 if self.mode[b] == MODE_SHEAR:
-                    # not wrapped here: the stored pair images (phase 5) assume the offset
-                    # moves continuously between two builds; it is wrapped at the build
-                    self.offset[b] += rate * self.ly[b] * dt
-                    self.strain[b] += rate * dt
-                    f = self.force_target[b]
-                    if self.ramp_strain[b] > 0.0:
-                        f *= ti.min(1.0, self.strain[b] / self.ramp_strain[b])
-                    self.force_now[b] = f
+                    s = self.inst[b, Q.sigma_yy]
+                    if self.baro_total[b]:
+                        s += self.inst[b, Q.kinetic_yy]
+                    sy = ti.exp(self.baro_coef[b] * (s - self.pressure) * dt)
                 else:
-                    self.force_now[b] = 0.0
-                self.time[b] += dt
-                self.steps[b] += 1
+                    s = 0.5 * (self.inst[b, Q.sigma_xx] + self.inst[b, Q.sigma_yy])
+                    if self.baro_total[b]:
+                        s += 0.5 * (self.inst[b, Q.kinetic_xx] + self.inst[b, Q.kinetic_yy])
+                    sx = ti.exp(self.baro_coef[b] * (s - self.pressure) * dt)
+                    sy = sx
+            self.scale[b] = ti.Vector([sx, sy])
+            self.lx[b] *= sx
+            self.ly[b] *= sy
+            self.offset[b] *= sx
+            if self.mode[b] == MODE_SHEAR:
+                # not wrapped here: the stored pair images (phase 5) assume the offset
+                # moves continuously between two builds; it is wrapped at the build
+                self.offset[b] += rate * self.ly[b] * dt
+                self.strain[b] += rate * dt
+                f = self.force_target[b]
+                if self.ramp_strain[b] > 0.0:
+                    f *= ti.min(1.0, self.strain[b] / self.ramp_strain[b])
+                self.force_now[b] = f
+            else:
+                self.force_now[b] = 0.0
+            self.time[b] += dt
+            self.steps[b] += 1
 
     @ti.func
     def _phase_drift(self):
@@ -306,61 +388,70 @@ class Engine:
         cell, and each listed pair keeps the image it had at the build (phase 5).  The
         wrap, with its Lees-Edwards velocity jump, happens at the next build (phase 4).
         """
-        for b, i in ti.ndrange(self.B, self.N):
-            if self.running[b]:
-                dt = self.time_step[None]
-                sc = self.scale[b]
-                inv_m = 1.0 / self.mass[b, i]
-                u = self.u[b, i] - self.loco_v[b] + 0.5 * dt * self.force[b, i] * inv_m
-                w = self.omega[b, i] + 0.5 * dt * self.torque[b, i] / self.inertia[b, i]
-                p = self.x[b, i] + dt * u - self.loco_x[b]
-                # non-affine displacement since the last build (affine part: phase 3)
-                na = u
-                na[0] -= self.shear_rate[b] * self.x[b, i][1]
-                d = self.disp[b, i] + dt * na
-                self.disp[b, i] = d
-                d2 = d.norm_sqr()
-                if d2 > self.max_disp2[b]:
-                    ti.atomic_max(self.max_disp2[b], d2)
-                self.x[b, i] = ti.Vector([p[0] * sc[0], p[1] * sc[1]])
-                self.uh[b, i] = u
-                self.up[b, i] = u + 0.5 * dt * self.force[b, i] * inv_m
-                self.omegah[b, i] = w
-                self.theta[b, i] += dt * w
+        self._each("drift", False)
+
+    @ti.func
+    def _drift(self, b, i):
+        """Phase 2 of grain i of system b."""
+        if self.running[b]:
+            dt = self.time_step[None]
+            sc = self.scale[b]
+            inv_m = 1.0 / self.mass[b, i]
+            u = self.u[b, i] - self.loco_v[b] + 0.5 * dt * self.force[b, i] * inv_m
+            w = self.omega[b, i] + 0.5 * dt * self.torque[b, i] / self.inertia[b, i]
+            p = self.x[b, i] + dt * u - self.loco_x[b]
+            # non-affine displacement since the last build (affine part: phase 3)
+            na = u
+            na[0] -= self.shear_rate[b] * self.x[b, i][1]
+            d = self.disp[b, i] + dt * na
+            self.disp[b, i] = d
+            d2 = d.norm_sqr()
+            if d2 > self.max_disp2[b]:
+                ti.atomic_max(self.max_disp2[b], d2)
+            self.x[b, i] = ti.Vector([p[0] * sc[0], p[1] * sc[1]])
+            self.uh[b, i] = u
+            self.up[b, i] = u + 0.5 * dt * self.force[b, i] * inv_m
+            self.omegah[b, i] = w
+            self.theta[b, i] += dt * w
 
     @ti.func
     def _phase_decide(self, force_rebuild: ti.template()):
         """Phase 3 (per system, serial): skin criterion, grid shape, bin reset."""
         ti.loop_config(serialize=True)
         for b in range(self.B):
-            self.need_rebuild[b] = 0
-            if self.running[b]:
-                dmax = self.max_disp2[b]
-                # A pair's separation changes by at most the two non-affine displacements
-                # plus the affine strain and box rescaling acting over the pair distance
-                # (bounded by twice the list reach).
-                reach2 = 2.0 * self.cell_width_min
-                moved = (
-                    2.0 * ti.sqrt(dmax)
-                    + reach2 * ti.abs(self.strain[b] - self.build_strain[b])
-                    + reach2 * ti.abs(ti.log(self.lx[b] / self.build_lx[b]))
-                    + reach2 * ti.abs(ti.log(self.ly[b] / self.build_ly[b]))
-                )
-                if ti.static(force_rebuild) or moved > self.skin:
-                    self.need_rebuild[b] = 1
-                    self.max_disp2[b] = 0.0
-                    off = self.offset[b]
-                    self.offset[b] = off - self.lx[b] * ti.floor(off / self.lx[b] + 0.5)
-                    self.rebuilds[b] += 1
-                    self.build_strain[b] = self.strain[b]
-                    self.build_lx[b] = self.lx[b]
-                    self.build_ly[b] = self.ly[b]
-                    nx = ti.cast(self.lx[b] / self.cell_width_min, ti.i32)
-                    ny = ti.cast(self.ly[b] / self.cell_width_min, ti.i32)
-                    self.ncx[b] = ti.max(1, ti.min(self.cap_x, nx))
-                    self.ncy[b] = ti.max(1, ti.min(self.cap_y, ny))
-                    for c in range(self.ncx[b] * self.ncy[b]):
-                        self.cell_n[b, c] = 0
+            self._decide(b, force_rebuild)
+
+    @ti.func
+    def _decide(self, b, force_rebuild: ti.template()):
+        """Phase 3 of system b."""
+        self.need_rebuild[b] = 0
+        if self.running[b]:
+            dmax = self.max_disp2[b]
+            # A pair's separation changes by at most the two non-affine displacements
+            # plus the affine strain and box rescaling acting over the pair distance
+            # (bounded by twice the list reach).
+            reach2 = 2.0 * self.cell_width_min
+            moved = (
+                2.0 * ti.sqrt(dmax)
+                + reach2 * ti.abs(self.strain[b] - self.build_strain[b])
+                + reach2 * ti.abs(ti.log(self.lx[b] / self.build_lx[b]))
+                + reach2 * ti.abs(ti.log(self.ly[b] / self.build_ly[b]))
+            )
+            if ti.static(force_rebuild) or moved > self.skin:
+                self.need_rebuild[b] = 1
+                self.max_disp2[b] = 0.0
+                off = self.offset[b]
+                self.offset[b] = off - self.lx[b] * ti.floor(off / self.lx[b] + 0.5)
+                self.rebuilds[b] += 1
+                self.build_strain[b] = self.strain[b]
+                self.build_lx[b] = self.lx[b]
+                self.build_ly[b] = self.ly[b]
+                nx = ti.cast(self.lx[b] / self.cell_width_min, ti.i32)
+                ny = ti.cast(self.ly[b] / self.cell_width_min, ti.i32)
+                self.ncx[b] = ti.max(1, ti.min(self.cap_x, nx))
+                self.ncy[b] = ti.max(1, ti.min(self.cap_y, ny))
+                for c in range(self.ncx[b] * self.ncy[b]):
+                    self.cell_n[b, c] = 0
 
     @ti.func
     def _cell_of(self, b, r):
@@ -373,23 +464,27 @@ class Engine:
     @ti.func
     def _phase_bin(self):
         """Phase 4 (per grain): cell bins (slot order is irrelevant: lists get sorted)."""
-        for b, i in ti.ndrange(self.B, self.N):
-            if self.need_rebuild[b]:
-                # wrap into the cell: x shift and velocity jump across the sheared edge (SPEC 4)
-                r, k = self._geo.wrap(self.x[b, i], self.lx[b], self.ly[b], self.offset[b])
-                jump = ti.Vector([k * self.shear_rate[b] * self.ly[b], 0.0])
-                self.x[b, i] = r
-                self.u[b, i] -= jump
-                self.uh[b, i] -= jump
-                self.up[b, i] -= jump
-                cx, cy = self._cell_of(b, r)
-                c = cy * self.ncx[b] + cx
-                slot = ti.atomic_add(self.cell_n[b, c], 1)
-                if slot < self.cell_cap:
-                    self.cell_p[b, c, slot] = i
-                else:
-                    ti.atomic_or(self.flags[b], FLAG_CELL_OVERFLOW)
-                self.disp[b, i] = ti.Vector([0.0, 0.0])
+        self._each("bin", False)
+
+    @ti.func
+    def _bin(self, b, i):
+        """Phase 4 of grain i of system b."""
+        if self.need_rebuild[b]:
+            # wrap into the cell: x shift and velocity jump across the sheared edge (SPEC 4)
+            r, k = self._geo.wrap(self.x[b, i], self.lx[b], self.ly[b], self.offset[b])
+            jump = ti.Vector([k * self.shear_rate[b] * self.ly[b], 0.0])
+            self.x[b, i] = r
+            self.u[b, i] -= jump
+            self.uh[b, i] -= jump
+            self.up[b, i] -= jump
+            cx, cy = self._cell_of(b, r)
+            c = cy * self.ncx[b] + cx
+            slot = ti.atomic_add(self.cell_n[b, c], 1)
+            if slot < self.cell_cap:
+                self.cell_p[b, c, slot] = i
+            else:
+                ti.atomic_or(self.flags[b], FLAG_CELL_OVERFLOW)
+            self.disp[b, i] = ti.Vector([0.0, 0.0])
 
     @ti.func
     def _consider(self, b, i, j):
@@ -429,53 +524,57 @@ class Engine:
     @ti.func
     def _phase_lists(self):
         """Phase 5 (per grain): Verlet list from the cells, history carried over."""
-        for b, i in ti.ndrange(self.B, self.N):
-            if self.need_rebuild[b]:
-                old_n = self.nb_n[b, i]
-                self.nb_n[b, i] = 0
-                ncx, ncy = self.ncx[b], self.ncy[b]
-                lx, off = self.lx[b], self.offset[b]
-                if ncx < 3 or ncy < 3:
-                    # small cell: every cell once (the minimum image picks the image)
-                    for c in range(ncx * ncy):
+        self._each("list", False)
+
+    @ti.func
+    def _list(self, b, i):
+        """Phase 5 of grain i of system b."""
+        if self.need_rebuild[b]:
+            old_n = self.nb_n[b, i]
+            self.nb_n[b, i] = 0
+            ncx, ncy = self.ncx[b], self.ncy[b]
+            lx, off = self.lx[b], self.offset[b]
+            if ncx < 3 or ncy < 3:
+                # small cell: every cell once (the minimum image picks the image)
+                for c in range(ncx * ncy):
+                    for s in range(ti.min(self.cell_n[b, c], self.cell_cap)):
+                        self._consider(b, i, self.cell_p[b, c, s])
+            else:
+                ri = self.x[b, i]
+                cwx = lx / ncx
+                _, cy = self._cell_of(b, ri)
+                reach = self.cell_width_min
+                for dy in ti.static(range(-1, 2)):
+                    row = cy + dy
+                    xq = ri[0]
+                    if row < 0:  # partners at the top, seen through the image below
+                        row += ncy
+                        xq += off
+                    elif row >= ncy:  # partners at the bottom, seen through the image above
+                        row -= ncy
+                        xq -= off
+                    c_lo = ti.cast(ti.floor((xq - reach + 0.5 * lx) / cwx), ti.i32)
+                    c_hi = ti.cast(ti.floor((xq + reach + 0.5 * lx) / cwx), ti.i32)
+                    for cc in range(c_lo, c_hi + 1):
+                        col = cc % ncx
+                        if col < 0:
+                            col += ncx
+                        c = row * ncx + col
                         for s in range(ti.min(self.cell_n[b, c], self.cell_cap)):
                             self._consider(b, i, self.cell_p[b, c, s])
-                else:
-                    ri = self.x[b, i]
-                    cwx = lx / ncx
-                    _, cy = self._cell_of(b, ri)
-                    reach = self.cell_width_min
-                    for dy in ti.static(range(-1, 2)):
-                        row = cy + dy
-                        xq = ri[0]
-                        if row < 0:  # partners at the top, seen through the image below
-                            row += ncy
-                            xq += off
-                        elif row >= ncy:  # partners at the bottom, seen through the image above
-                            row -= ncy
-                            xq -= off
-                        c_lo = ti.cast(ti.floor((xq - reach + 0.5 * lx) / cwx), ti.i32)
-                        c_hi = ti.cast(ti.floor((xq + reach + 0.5 * lx) / cwx), ti.i32)
-                        for cc in range(c_lo, c_hi + 1):
-                            col = cc % ncx
-                            if col < 0:
-                                col += ncx
-                            c = row * ncx + col
-                            for s in range(ti.min(self.cell_n[b, c], self.cell_cap)):
-                                self._consider(b, i, self.cell_p[b, c, s])
-                # carry the tangential history of pairs that stay listed (SPEC 3)
-                for k in range(self.nb_n[b, i]):
-                    j = self.nb_new[b, i, k]
-                    h = 0.0
-                    for m in range(old_n):
-                        if self.nb[b, i, m] == j:
-                            h = self.xi[b, i, m]
-                    self.xi_new[b, i, k] = h
-                for k in range(self.nb_n[b, i]):
-                    self.nb[b, i, k] = self.nb_new[b, i, k]
-                    self.nb_k[b, i, k] = self.nb_k_new[b, i, k]
-                    self.nb_m[b, i, k] = self.nb_m_new[b, i, k]
-                    self.xi[b, i, k] = self.xi_new[b, i, k]
+            # carry the tangential history of pairs that stay listed (SPEC 3)
+            for k in range(self.nb_n[b, i]):
+                j = self.nb_new[b, i, k]
+                h = 0.0
+                for m in range(old_n):
+                    if self.nb[b, i, m] == j:
+                        h = self.xi[b, i, m]
+                self.xi_new[b, i, k] = h
+            for k in range(self.nb_n[b, i]):
+                self.nb[b, i, k] = self.nb_new[b, i, k]
+                self.nb_k[b, i, k] = self.nb_k_new[b, i, k]
+                self.nb_m[b, i, k] = self.nb_m_new[b, i, k]
+                self.xi[b, i, k] = self.xi_new[b, i, k]
 
     @ti.func
     def _law(self):
@@ -494,149 +593,202 @@ class Engine:
         ``advance``: a real step (history grows by v_t dt, velocities are kicked);
         otherwise forces are only re-evaluated at the present state.
         """
-        for b, blk in ti.ndrange(self.B, self.NB):
-            if self.running[b]:
-                dt = self.time_step[None]
-                rate = self.shear_rate[b]
-                image_velocity = rate * self.ly[b]
-                fa = self.force_now[b]
-                law = self._law()
-                ovl = 0.0
-                acc = ti.Vector.zero(ti.f64, NRAW)
-                for i in range(blk * self.BS, ti.min((blk + 1) * self.BS, self.N)):
-                    ri = self.x[b, i]
-                    ui = self.uh[b, i]
-                    pi = self.up[b, i]
-                    wi = self.omegah[b, i]
-                    if ti.static(not advance):
-                        ui = self.u[b, i]
-                        pi = self.u[b, i]
-                        wi = self.omega[b, i]
-                    radius_i = 0.5 * self.diameter[b, i]
-                    mi = self.mass[b, i]
-                    f = ti.Vector([0.0, 0.0])
-                    tq = 0.0
-                    s = ti.Vector([0.0, 0.0, 0.0, 0.0])
-                    z = 0
-                    sl = 0
-                    for k in range(self.nb_n[b, i]):
-                        j, dr, kimg = self._pair(b, i, k, ri)
-                        radius_j = 0.5 * self.diameter[b, j]
-                        dist2 = dr.norm_sqr()
-                        touch = radius_i + radius_j
-                        xi = self.xi[b, i, k]
-                        if dist2 < touch * touch and dist2 > 0.0:
-                            inv_dist = 1.0 / ti.sqrt(dist2)
-                            dist = dist2 * inv_dist
-                            n = dr * inv_dist
-                            t = ti.Vector([-n[1], n[0]])
-                            uj = self.uh[b, j]
-                            pj = self.up[b, j]
-                            wj = self.omegah[b, j]
-                            if ti.static(not advance):
-                                uj = self.u[b, j]
-                                pj = self.u[b, j]
-                                wj = self.omega[b, j]
-                            # tangential increment: half-step velocities (midpoint rule);
-                            # normal damping: predicted full-step velocities (VV predictor)
-                            du = ui - uj
-                            du[0] -= kimg * image_velocity
-                            dp = pi - pj
-                            dp[0] -= kimg * image_velocity
-                            # lever arms to the contact point (see set_law)
-                            half = 0.5 * (touch - dist) * self.law_constants[4]
-                            arm_i = radius_i - half
-                            arm_j = radius_j - half
-                            vt = du.dot(t) - (wi * arm_i + wj * arm_j)
-                            mj = self.mass[b, j]
-                            m_eff = mi * mj / (mi + mj)
-                            step_dt = 0.0
-                            if ti.static(advance):
-                                step_dt = dt
-                            fn, ft, xi, sliding = evaluate(
-                                law, touch - dist, dp.dot(n), vt, m_eff, xi, step_dt
-                            )
-                            fij = fn * n + ft * t
-                            f += fij
-                            tq -= arm_i * ft
-                            s += ti.Vector([fij[0] * dr[0], fij[0] * dr[1],
-                                            fij[1] * dr[0], fij[1] * dr[1]])
-                            z += 1
-                            sl += sliding
-                            ovl = ti.max(ovl, touch - dist)
-                            if ti.static(advance):
-                                self.xi[b, i, k] = xi
-                        elif xi != 0.0:  # the contact has ended: its history goes (SPEC 3)
-                            self.xi[b, i, k] = 0.0
-                    if fa != 0.0:
-                        th = self.theta[b, i]
-                        f += fa * ti.Vector([ti.cos(th), ti.sin(th)])
-                    self.force[b, i] = f
-                    self.torque[b, i] = tq
-                    if ti.static(advance):
-                        self.u[b, i] = ui + 0.5 * dt * f / mi
-                        self.omega[b, i] = wi + 0.5 * dt * tq / self.inertia[b, i]
-                    self.contacts[b, i] = z
-                    self.sliding[b, i] = sl
-                    zeta = 0.0
-                    if z > 0:
-                        zeta = sl / z
-                    self.delta_z[b, i] = 3.0 + zeta - z
-                    # non-affine-frame velocity w = u - gamma_dot y x (v_cm removed in phase 7)
-                    w = self.u[b, i]
-                    w[0] -= rate * ri[1]
-                    contrib = ti.Vector([
-                        s[0], s[1], s[2], s[3], ti.cast(z, ti.f64), ti.cast(sl, ti.f64),
-                        mi * w[0], mi * w[1], mi * w[0] * w[0], mi * w[0] * w[1], mi * w[1] * w[1],
-                        self.inertia[b, i] * self.omega[b, i] ** 2,
-                    ])
-                    acc += contrib
-                for q in ti.static(range(NRAW)):
-                    self.partial[b, blk, q] = acc[q]
-                if ovl > 0.0:
-                    ti.atomic_max(self.max_overlap[b], ovl)
+        self._each("forces", advance)
+
+    @ti.func
+    def _forces(self, b, blk, advance: ti.template()):
+        """Phase 6 of block blk of system b."""
+        if self.running[b]:
+            dt = self.time_step[None]
+            rate = self.shear_rate[b]
+            image_velocity = rate * self.ly[b]
+            fa = self.force_now[b]
+            law = self._law()
+            ovl = 0.0
+            acc = ti.Vector.zero(ti.f64, NRAW)
+            for i in range(blk * self.BS, ti.min((blk + 1) * self.BS, self.N)):
+                ri = self.x[b, i]
+                ui = self.uh[b, i]
+                pi = self.up[b, i]
+                wi = self.omegah[b, i]
+                if ti.static(not advance):
+                    ui = self.u[b, i]
+                    pi = self.u[b, i]
+                    wi = self.omega[b, i]
+                radius_i = 0.5 * self.diameter[b, i]
+                mi = self.mass[b, i]
+                f = ti.Vector([0.0, 0.0])
+                tq = 0.0
+                s = ti.Vector([0.0, 0.0, 0.0, 0.0])
+                z = 0
+                sl = 0
+                for k in range(self.nb_n[b, i]):
+                    j, dr, kimg = self._pair(b, i, k, ri)
+                    radius_j = 0.5 * self.diameter[b, j]
+                    dist2 = dr.norm_sqr()
+                    touch = radius_i + radius_j
+                    xi = self.xi[b, i, k]
+                    if dist2 < touch * touch and dist2 > 0.0:
+                        inv_dist = 1.0 / ti.sqrt(dist2)
+                        dist = dist2 * inv_dist
+                        n = dr * inv_dist
+                        t = ti.Vector([-n[1], n[0]])
+                        uj = self.uh[b, j]
+                        pj = self.up[b, j]
+                        wj = self.omegah[b, j]
+                        if ti.static(not advance):
+                            uj = self.u[b, j]
+                            pj = self.u[b, j]
+                            wj = self.omega[b, j]
+                        # tangential increment: half-step velocities (midpoint rule);
+                        # normal damping: predicted full-step velocities (VV predictor)
+                        du = ui - uj
+                        du[0] -= kimg * image_velocity
+                        dp = pi - pj
+                        dp[0] -= kimg * image_velocity
+                        # lever arms to the contact point (see set_law)
+                        half = 0.5 * (touch - dist) * self.law_constants[4]
+                        arm_i = radius_i - half
+                        arm_j = radius_j - half
+                        vt = du.dot(t) - (wi * arm_i + wj * arm_j)
+                        mj = self.mass[b, j]
+                        m_eff = mi * mj / (mi + mj)
+                        step_dt = 0.0
+                        if ti.static(advance):
+                            step_dt = dt
+                        fn, ft, xi, sliding = evaluate(
+                            law, touch - dist, dp.dot(n), vt, m_eff, xi, step_dt
+                        )
+                        fij = fn * n + ft * t
+                        f += fij
+                        tq -= arm_i * ft
+                        s += ti.Vector([fij[0] * dr[0], fij[0] * dr[1],
+                                        fij[1] * dr[0], fij[1] * dr[1]])
+                        z += 1
+                        sl += sliding
+                        ovl = ti.max(ovl, touch - dist)
+                        if ti.static(advance):
+                            self.xi[b, i, k] = xi
+                    elif xi != 0.0:  # the contact has ended: its history goes (SPEC 3)
+                        self.xi[b, i, k] = 0.0
+                if fa != 0.0:
+                    th = self.theta[b, i]
+                    f += fa * ti.Vector([ti.cos(th), ti.sin(th)])
+                self.force[b, i] = f
+                self.torque[b, i] = tq
+                if ti.static(advance):
+                    self.u[b, i] = ui + 0.5 * dt * f / mi
+                    self.omega[b, i] = wi + 0.5 * dt * tq / self.inertia[b, i]
+                self.contacts[b, i] = z
+                self.sliding[b, i] = sl
+                zeta = 0.0
+                if z > 0:
+                    zeta = sl / z
+                self.delta_z[b, i] = 3.0 + zeta - z
+                # non-affine-frame velocity w = u - gamma_dot y x (v_cm removed in phase 7)
+                w = self.u[b, i]
+                w[0] -= rate * ri[1]
+                contrib = ti.Vector([
+                    s[0], s[1], s[2], s[3], ti.cast(z, ti.f64), ti.cast(sl, ti.f64),
+                    mi * w[0], mi * w[1], mi * w[0] * w[0], mi * w[0] * w[1], mi * w[1] * w[1],
+                    self.inertia[b, i] * self.omega[b, i] ** 2,
+                ])
+                acc += contrib
+            for q in ti.static(range(NRAW)):
+                self.partial[b, blk, q] = acc[q]
+            if ovl > 0.0:
+                ti.atomic_max(self.max_overlap[b], ovl)
 
     @ti.func
     def _phase_totals(self):
         """Phase 7 (per system, serial): fixed-order totals -> instantaneous observables."""
         ti.loop_config(serialize=True)
         for b in range(self.B):
-            if self.running[b]:
-                raw = ti.Vector.zero(ti.f64, NRAW)
-                for blk in range(self.NB):
-                    for q in ti.static(range(NRAW)):
-                        raw[q] += self.partial[b, blk, q]
-                area = self.lx[b] * self.ly[b]
-                mtot = self.total_mass[b]
-                vx, vy = raw[R.p_x] / mtot, raw[R.p_y] / mtot
-                # contact stress s_ab = (1/2S) sum_i sum_j f_ij^a r_ij^b (SPEC 6)
-                self.inst[b, Q.sigma_xx] = raw[R.s_xx] / (2 * area)
-                self.inst[b, Q.sigma_xy] = raw[R.s_xy] / (2 * area)
-                self.inst[b, Q.sigma_yx] = raw[R.s_yx] / (2 * area)
-                self.inst[b, Q.sigma_yy] = raw[R.s_yy] / (2 * area)
-                # kinetic stress (1/S) sum_i m v^a v^b with the non-affine v (SPEC 6)
-                self.inst[b, Q.kinetic_xx] = (raw[R.k_xx] - mtot * vx * vx) / area
-                self.inst[b, Q.kinetic_xy] = (raw[R.k_xy] - mtot * vx * vy) / area
-                self.inst[b, Q.kinetic_yy] = (raw[R.k_yy] - mtot * vy * vy) / area
-                self.inst[b, Q.coordination] = raw[R.contacts] / self.N
-                self.inst[b, Q.sliding_per_grain] = raw[R.sliding] / self.N
-                self.inst[b, Q.velocity_cm_x] = vx
-                self.inst[b, Q.velocity_cm_y] = vy
-                self.inst[b, Q.kinetic_energy] = 0.5 * (
-                    raw[R.k_xx] + raw[R.k_yy] - mtot * (vx * vx + vy * vy)
-                )
-                self.inst[b, Q.rotational_energy] = 0.5 * raw[R.k_rot]
-                self.inst[b, Q.area_fraction] = self.area_grains[b] / area
-                self.inst[b, Q.box_lx] = self.lx[b]
-                self.inst[b, Q.box_ly] = self.ly[b]
-                for q in ti.static(range(NQ)):
-                    self.acc[b, q] += self.inst[b, q]
-                self.acc_steps[b] += 1
+            self._totals(b)
+
+    @ti.func
+    def _totals(self, b):
+        """Phase 7 of system b."""
+        if self.running[b]:
+            raw = ti.Vector.zero(ti.f64, NRAW)
+            for blk in range(self.NB):
+                for q in ti.static(range(NRAW)):
+                    raw[q] += self.partial[b, blk, q]
+            area = self.lx[b] * self.ly[b]
+            mtot = self.total_mass[b]
+            vx, vy = raw[R.p_x] / mtot, raw[R.p_y] / mtot
+            # contact stress s_ab = (1/2S) sum_i sum_j f_ij^a r_ij^b (SPEC 6)
+            self.inst[b, Q.sigma_xx] = raw[R.s_xx] / (2 * area)
+            self.inst[b, Q.sigma_xy] = raw[R.s_xy] / (2 * area)
+            self.inst[b, Q.sigma_yx] = raw[R.s_yx] / (2 * area)
+            self.inst[b, Q.sigma_yy] = raw[R.s_yy] / (2 * area)
+            # kinetic stress (1/S) sum_i m v^a v^b with the non-affine v (SPEC 6)
+            self.inst[b, Q.kinetic_xx] = (raw[R.k_xx] - mtot * vx * vx) / area
+            self.inst[b, Q.kinetic_xy] = (raw[R.k_xy] - mtot * vx * vy) / area
+            self.inst[b, Q.kinetic_yy] = (raw[R.k_yy] - mtot * vy * vy) / area
+            self.inst[b, Q.coordination] = raw[R.contacts] / self.N
+            self.inst[b, Q.sliding_per_grain] = raw[R.sliding] / self.N
+            self.inst[b, Q.velocity_cm_x] = vx
+            self.inst[b, Q.velocity_cm_y] = vy
+            self.inst[b, Q.kinetic_energy] = 0.5 * (
+                raw[R.k_xx] + raw[R.k_yy] - mtot * (vx * vx + vy * vy)
+            )
+            self.inst[b, Q.rotational_energy] = 0.5 * raw[R.k_rot]
+            self.inst[b, Q.area_fraction] = self.area_grains[b] / area
+            self.inst[b, Q.box_lx] = self.lx[b]
+            self.inst[b, Q.box_ly] = self.ly[b]
+            for q in ti.static(range(NQ)):
+                self.acc[b, q] += self.inst[b, q]
+            self.acc_steps[b] += 1
 
     # ------------------------------------------------------------------ kernels
-    @ti.kernel
+    def advance(self, steps: int = 1):
+        """``steps`` velocity-Verlet steps of every running system.
+
+        ``parallel == "systems"``: launches of up to :data:`STEPS_PER_LAUNCH` steps, whose
+        one parallel loop hands each thread whole systems to step on their own (phases 1-7 of
+        one system, serially, for every step): no thread hand-off between phases and one
+        launch for many steps.  ``"grains"``: one launch per step, each phase a loop over
+        every grain of every system.  Both give the same numbers bit for bit.
+        """
+        steps = int(steps)
+        if self.parallel == "systems":
+            # launches of at most ~0.3 s (one thread steps ~7e6 grains/s): a launch cannot
+            # be interrupted, and Ctrl-C waits for it
+            per_thread = -(-self.B // max(1, self.threads)) * self.N
+            most = max(1, min(STEPS_PER_LAUNCH, GRAINS_PER_LAUNCH // per_thread))
+            while steps > 0:
+                n = min(steps, most)
+                self._advance_systems(n)
+                steps -= n
+        else:
+            for _ in range(steps):
+                self._step_grains()
+
     def step(self):
         """One velocity-Verlet step of every running system (phases 1-7)."""
+        self.advance(1)
+
+    @ti.kernel
+    def _advance_systems(self, steps: ti.i32):
+        ti.loop_config(block_dim=1)   # one system a task: the threads share out the systems
+        for b in range(self.B):
+            for _ in range(steps):
+                self._box(b)
+                for i in range(self.N):
+                    self._drift(b, i)
+                self._decide(b, False)
+                if self.need_rebuild[b]:
+                    for i in range(self.N):
+                        self._bin(b, i)
+                    for i in range(self.N):
+                        self._list(b, i)
+                for blk in range(self.NB):
+                    self._forces(b, blk, True)
+                self._totals(b)
+
+    @ti.kernel
+    def _step_grains(self):
         self._phase_box()
         self._phase_drift()
         self._phase_decide(False)

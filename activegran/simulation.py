@@ -8,7 +8,7 @@ in the same kernel launches (they must agree on ``config.SHARED_KEYS``).
    for ``preparation.duration`` time units (no shear, no activity);
 2. onset: the affine profile ``u_x = gamma_dot y`` is added, the clocks start,
    the barostat switches to ``L_y`` only and the activity turns on;
-3. shear: ``Engine.step`` until every system has reached ``run.strain``; a
+3. shear: ``Engine.advance`` until every system has reached ``run.strain``; a
    system that is done stops (its fields freeze) while the others go on.
    Observables are averaged over every step between samples
    (``run.observable_interval``), frames are saved every ``run.frame_interval``
@@ -141,6 +141,7 @@ class Simulation:
             neighbour_capacity=cfg.engine.neighbour_capacity,
             histogram_bins=cfg.engine.histogram_bins,
             lever_arm=cfg.contact.lever_arm,
+            parallel=cfg.engine.parallel,
         )
         e = self.engine
         for b, st in enumerate(self.states):
@@ -187,8 +188,7 @@ class Simulation:
         chunk = 256
         while self._prep_done < steps:
             n = min(chunk, steps - self._prep_done)
-            for _ in range(n):
-                self.engine.step()
+            self.engine.advance(n)
             self._prep_done += n
             if bar is not None:
                 bar.update(n)
@@ -472,8 +472,7 @@ class Simulation:
                     for every in (t.obs_every, t.frame_every, t.kymo_every):
                         nxt = min(nxt, (n // every + 1) * every)
                     nxt = min(nxt, t.total_steps)
-            for _ in range(nxt - n):
-                e.step()
+            e.advance(nxt - n)
             n = nxt
             self.step_count = n
             for b, t in enumerate(tracks):

@@ -67,7 +67,7 @@ def load_config(overrides: dict):
 # ----------------------------------------------------------------------------- activegran side
 def worker(spec: dict) -> dict:
     """Runs in its own process (one Taichi thread pool): prepare, export the packing, then
-    either time ``Engine.step`` (``bench``) or shear and summarise (``physics``)."""
+    either time ``Engine.advance`` (``bench``) or shear and summarise (``physics``)."""
     from activegran.simulation import Simulation
 
     over = dict(spec["overrides"])
@@ -99,8 +99,7 @@ def worker(spec: dict) -> dict:
                                 p=float(prep["pressure"][0])))
     if spec["mode"] == "bench":
         sim.start_shear()
-        for _ in range(spec["warmup"]):
-            e.step()
+        e.advance(spec["warmup"])
         e.steps.to_numpy()  # sync
         steps = spec["steps"]
         if spec.get("go"):   # concurrent workers: say ready, then start together
@@ -108,11 +107,10 @@ def worker(spec: dict) -> dict:
             while not Path(spec["go"]).exists():
                 time.sleep(0.001)
         t0 = time.perf_counter()
-        for _ in range(steps):
-            e.step()
+        e.advance(steps)
         e.steps.to_numpy()
         wall = time.perf_counter() - t0
-        out.update(steps=steps, seconds=round(wall, 4),
+        out.update(steps=steps, seconds=round(wall, 4), parallel=e.parallel,
                    particle_steps_per_s=cfg.system.particles * b * steps / wall)
         return out
     summary = sim.run()[0]
@@ -406,7 +404,7 @@ def lammps_physics(workdir: Path, cfg, derived, transient: float) -> dict:
 # ----------------------------------------------------------------------------- report
 def print_throughput(rows: list[dict]):
     lam = {r["count"]: r["rate"] for r in rows if r["code"] == "LAMMPS"}
-    print(f"\n{'code':<11} {'cores':>5} {'how':<22} {'N':>7} {'B':>4} {'particle-steps/s':>17} "
+    print(f"\n{'code':<11} {'cores':>5} {'how':<32} {'N':>7} {'B':>4} {'particle-steps/s':>17} "
           f"{'activegran/LAMMPS':>18}")
     for r in rows:
         ratio = ""
@@ -418,7 +416,9 @@ def print_throughput(rows: list[dict]):
             how = f"{r['workers']} processes x 1 thread"
         else:
             how = f"1 process x {r['count']} thread(s)"
-        print(f"{r['code']:<11} {r['count']:>5} {how:<22} {r['n']:>7} {r['b']:>4} {r['rate']:>17.4g} "
+        if r.get("parallel"):
+            how += f", {r['parallel']}"
+        print(f"{r['code']:<11} {r['count']:>5} {how:<32} {r['n']:>7} {r['b']:>4} {r['rate']:>17.4g} "
               f"{ratio:>18}")
 
 
@@ -564,7 +564,8 @@ def throughput(args, cfg, d, over, steps, lmp, mpirun, workdir, log) -> list[dic
             res = run_worker(spec, log)
             first = False
             rows.append(dict(code="activegran", count=t, n=n, b=b, rate=res["particle_steps_per_s"],
-                             steps=steps, seconds=res["seconds"], detail=res))
+                             steps=steps, seconds=res["seconds"], parallel=res["parallel"],
+                             detail=res))
         for w in args.workers:
             spec = dict(mode="bench", overrides=over, batches=b, steps=steps, warmup=args.warmup)
             print(f"activegran: {w} concurrent single-threaded workers, B = {b} each, {steps} "
@@ -572,7 +573,8 @@ def throughput(args, cfg, d, over, steps, lmp, mpirun, workdir, log) -> list[dic
             res = run_concurrent(spec, w, workdir, log)
             rows.append(dict(code="activegran", count=w, workers=w, n=n, b=b,
                              rate=sum(r["particle_steps_per_s"] for r in res), steps=steps,
-                             seconds=max(r["seconds"] for r in res), detail=res))
+                             seconds=max(r["seconds"] for r in res), parallel=res[0]["parallel"],
+                             detail=res))
     pk = dict(np.load(packing))
     centres = write_data(workdir / "packing.data", pk, cfg, d.shear_rate, args.type_bins)
     script = lammps_input(cfg, d, centres, warmup=args.warmup, steps=steps, physics=False)

@@ -1,14 +1,17 @@
-"""Where a step's time goes: each phase of ``Engine.step`` timed as a kernel of its own.
+"""Where a step's time goes: each phase of an engine step timed as a kernel of its own.
 
     python scripts/profile_step.py                   # B = 8 systems of N = 1000, 2 threads
     python scripts/profile_step.py -N 100000 -B 1 --threads 1
     python scripts/profile_step.py --wake            # the thread pool's hand-off, alone
 
 The sheared state is that of ``activegran bench`` (I = 0.1, short stiff preparation, 300
-sheared steps).  Each phase runs repeatedly from a snapshot of that state, as its own kernel
-launch; ``empty (parallel)`` and ``empty (serial)`` are kernels with one trivial loop, the
-launch cost to subtract.  Phases 3-5 run their loops every step but only do work in a system
-that rebuilds its lists (about every 500 steps here).
+sheared steps).  ``step_grains`` is one step as engine.parallel = "grains" runs it (one
+launch, each phase a parallel loop over every grain), ``step_systems`` one step of a 16-step
+launch as "systems" runs it (each thread steps whole systems).  Each phase (of "grains") runs
+repeatedly from a snapshot of that state, as its own kernel launch; ``empty (parallel)`` and
+``empty (serial)`` are kernels with one trivial loop, the launch cost to subtract.  Phases
+3-5 run their loops every step but only do work in a system that rebuilds its lists (about
+every 500 steps here).
 
 ``--wake`` times one parallel loop of adjustable work with 1 and 2 threads (separate processes):
 on a machine whose idle cores wake slowly, the second thread joins late and short loops gain
@@ -36,8 +39,9 @@ def phases(n: int, b: int, threads: int, repeats: int) -> list[tuple[str, float]
     class Profiled(engine_module.Engine):
         @ti.kernel
         def p_empty_parallel(self):
-            for s, i in ti.ndrange(self.B, self.N):
-                self.contacts[s, i] |= 0
+            ti.loop_config(block_dim=1)   # one task a thread, as the grain loops
+            for t in range(self.threads):
+                self.flags[t % self.B] |= 0
 
         @ti.kernel
         def p_empty_serial(self):
@@ -78,23 +82,30 @@ def phases(n: int, b: int, threads: int, repeats: int) -> list[tuple[str, float]
     sim.prepare()
     sim.start_shear()
     e = sim.engine
-    for _ in range(300):
-        e.step()
+    e.advance(300)
     snap = e.snapshot()
 
     def timed(name):
-        f = getattr(e, name if name == "step" else "p_" + name)
+        per = 1
+        if name == "step_grains":
+            f = e._step_grains
+        elif name == "step_systems":   # 16 steps a launch, as Simulation.run does (or more)
+            per = 16
+            def f():
+                e._advance_systems(per)
+        else:
+            f = getattr(e, "p_" + name)
         e.restore(snap)
         f()
         e.steps.to_numpy()
         t = time.perf_counter()
-        for _ in range(repeats):
+        for _ in range(max(1, repeats // per)):
             f()
         e.steps.to_numpy()
-        return (time.perf_counter() - t) / repeats * 1e6
+        return (time.perf_counter() - t) / (max(1, repeats // per) * per) * 1e6
 
-    names = ["step", "empty_parallel", "empty_serial", "box", "drift", "decide", "bin", "lists",
-             "forces", "totals"]
+    names = ["step_grains", "step_systems", "empty_parallel", "empty_serial", "box", "drift",
+             "decide", "bin", "lists", "forces", "totals"]
     return [(name, timed(name)) for name in names]
 
 
@@ -161,7 +172,7 @@ def main(argv=None) -> int:
                               threads=args.threads, us=dict(rows))))
         return 0
     print(f"N = {args.particles}, B = {args.systems}, {args.threads} thread(s), {repeats} launches "
-          "each; one launch per row [us]")
+          "each; per step or launch [us]")
     for name, us in rows:
         print(f"  {name:<15} {us:>10.1f}   {us * 1e3 / grains:>7.1f} ns/grain")
     return 0

@@ -114,16 +114,16 @@ def test_checkpoint_in_preparation_resumes(tmp_path):
     ref = Simulation(cfg).run(outputs=[str(tmp_path / "ref.h5")])[0]
     sim = Simulation(cfg)
     ckpt = tmp_path / "p.ckpt"
-    real_step = sim.engine.step
+    real_advance = sim.engine.advance
     calls = {"n": 0}
 
-    def step_then_signal():
-        calls["n"] += 1
-        if calls["n"] == 700:
+    def advance_then_signal(steps=1):
+        calls["n"] += steps
+        if calls["n"] - steps < 700 <= calls["n"]:
             os.kill(os.getpid(), signal.SIGINT)
-        real_step()
+        real_advance(steps)
 
-    sim.engine.step = step_then_signal
+    sim.engine.advance = advance_then_signal
     with pytest.raises(Interrupted, match="preparation"):
         sim.run(outputs=[str(tmp_path / "p.h5")], checkpoint=ckpt)
     host = checkpoint.peek(ckpt)

@@ -119,7 +119,7 @@ def test_sigkill_without_checkpoints_leaves_a_readable_truncated_file(tmp_path, 
                     if "position" in f["particles/grains"] and \
                             f["particles/grains/position/value"].shape[0] >= 3:
                         break
-            except OSError:
+            except (OSError, RuntimeError, KeyError):   # read while the run writes it
                 pass
         time.sleep(0.1)
     proc.kill()
