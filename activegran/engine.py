@@ -224,45 +224,56 @@ class Engine:
         # cell bins
         self.cell_n = ti.field(i32, shape=(B, self.cells))
         self.cell_p = ti.field(i32, shape=(B, self.cells, self.cell_cap))
+        # per-system numbers, one record per system: what a thread stepping a system writes
+        # sits together, apart from the other systems' (no false sharing in "systems" mode)
+        record = []
+
+        def per_system(dtype, n=0):
+            f = ti.Vector.field(n, dtype) if n else ti.field(dtype)
+            record.append(f)
+            return f
+
         # per-system parameters
-        self.shear_rate = ti.field(f64, shape=B)
-        self.force_target = ti.field(f64, shape=B)    # F = A P d
-        self.force_now = ti.field(f64, shape=B)       # after the onset ramp
-        self.ramp_strain = ti.field(f64, shape=B)     # 0: abrupt
-        self.baro_coef = ti.field(f64, shape=B)       # 1/(K T_b) [1/(P tau)], 0: off
-        self.baro_total = ti.field(i32, shape=B)      # 1: hold contact + kinetic stress
-        self.loco_time = ti.field(f64, shape=B)       # 0: off
-        self.mode = ti.field(i32, shape=B)
-        self.running = ti.field(i32, shape=B)
+        self.shear_rate = per_system(f64)
+        self.force_target = per_system(f64)    # F = A P d
+        self.force_now = per_system(f64)       # after the onset ramp
+        self.ramp_strain = per_system(f64)     # 0: abrupt
+        self.baro_coef = per_system(f64)       # 1/(K T_b) [1/(P tau)], 0: off
+        self.baro_total = per_system(i32)      # 1: hold contact + kinetic stress
+        self.loco_time = per_system(f64)       # 0: off
+        self.mode = per_system(i32)
+        self.running = per_system(i32)
         # per-system box and clocks
-        self.lx = ti.field(f64, shape=B)
-        self.ly = ti.field(f64, shape=B)
-        self.offset = ti.field(f64, shape=B)          # wrapped into [-lx/2, lx/2) at builds
-        self.scale = ti.Vector.field(2, f64, shape=B)  # box rescale of this step
-        self.strain = ti.field(f64, shape=B)
-        self.time = ti.field(f64, shape=B)
-        self.steps = ti.field(ti.i64, shape=B)
-        self.area_grains = ti.field(f64, shape=B)
-        self.total_mass = ti.field(f64, shape=B)
-        self.loco_v = ti.Vector.field(2, f64, shape=B)
-        self.loco_x = ti.Vector.field(2, f64, shape=B)
-        self.drift = ti.Vector.field(2, f64, shape=B)  # centre-of-mass excursion
+        self.lx = per_system(f64)
+        self.ly = per_system(f64)
+        self.offset = per_system(f64)          # wrapped into [-lx/2, lx/2) at builds
+        self.scale = per_system(f64, 2)  # box rescale of this step
+        self.strain = per_system(f64)
+        self.time = per_system(f64)
+        self.steps = per_system(ti.i64)
+        self.area_grains = per_system(f64)
+        self.total_mass = per_system(f64)
+        self.loco_v = per_system(f64, 2)
+        self.loco_x = per_system(f64, 2)
+        self.drift = per_system(f64, 2)  # centre-of-mass excursion
         # neighbour bookkeeping
-        self.need_rebuild = ti.field(i32, shape=B)
-        self.rebuilds = ti.field(ti.i64, shape=B)
-        self.build_strain = ti.field(f64, shape=B)
-        self.build_lx = ti.field(f64, shape=B)
-        self.build_ly = ti.field(f64, shape=B)
-        self.ncx = ti.field(i32, shape=B)
-        self.ncy = ti.field(i32, shape=B)
-        self.flags = ti.field(i32, shape=B)
-        self.max_overlap = ti.field(f64, shape=B)  # largest overlap delta [d] (atomic max)
-        self.max_disp2 = ti.field(f64, shape=B)    # largest |disp|^2 since the build
+        self.need_rebuild = per_system(i32)
+        self.rebuilds = per_system(ti.i64)
+        self.build_strain = per_system(f64)
+        self.build_lx = per_system(f64)
+        self.build_ly = per_system(f64)
+        self.ncx = per_system(i32)
+        self.ncy = per_system(i32)
+        self.flags = per_system(i32)
+        self.max_overlap = per_system(f64)  # largest overlap delta [d] so far
+        self.max_disp2 = per_system(f64)    # largest |disp|^2 since the build
         # reductions
         self.partial = ti.field(f64, shape=(B, self.NB, self.nraw))
+        self.partial_overlap = ti.field(f64, shape=(B, self.NB))   # largest overlap per block
         self.inst = ti.field(f64, shape=(B, self.nq))
         self.acc = ti.field(f64, shape=(B, self.nq))
-        self.acc_steps = ti.field(ti.i64, shape=B)
+        self.acc_steps = per_system(ti.i64)
+        ti.root.dense(ti.i, B).place(*record)
         # observation scratch (orientation histograms, elastic energy)
         self.hist_x = ti.field(i32, shape=(B, self.nbins))
         self.hist_v = ti.field(i32, shape=(B, self.nbins))
@@ -696,8 +707,7 @@ class Engine:
                 acc += contrib
             for q in ti.static(range(NRAW)):
                 self.partial[b, blk, q] = acc[q]
-            if ovl > 0.0:
-                ti.atomic_max(self.max_overlap[b], ovl)
+            self.partial_overlap[b, blk] = ovl
 
     @ti.func
     def _phase_totals(self):
@@ -711,9 +721,12 @@ class Engine:
         """Phase 7 of system b."""
         if self.running[b]:
             raw = ti.Vector.zero(ti.f64, NRAW)
+            ovl = self.max_overlap[b]
             for blk in range(self.NB):
                 for q in ti.static(range(NRAW)):
                     raw[q] += self.partial[b, blk, q]
+                ovl = ti.max(ovl, self.partial_overlap[b, blk])
+            self.max_overlap[b] = ovl
             area = self.lx[b] * self.ly[b]
             mtot = self.total_mass[b]
             vx, vy = raw[R.p_x] / mtot, raw[R.p_y] / mtot
