@@ -385,7 +385,8 @@ def test_bench_with_bad_values_fails_in_one_line(data):
             + data.draw(st.sampled_from(["", ",1000", ",x", ",,"]))]
     for flag, values in (("--batches", st.sampled_from(["8", "-1", "x", "", "1e9"])),
                          ("--batch-n", ints_text), ("--steps", ints_text), ("--threads", ints_text),
-                         ("--arch", st.sampled_from(["cpu", "cuda", "x"]))):
+                         ("--arch", st.sampled_from(["cpu", "cuda", "x"])),
+                         ("--parallel", st.sampled_from(["auto", "systems,grains", "threads", ",", ""]))):
         if data.draw(st.booleans()):
             argv += [flag, data.draw(values)]
     check_cli(argv)
