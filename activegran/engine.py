@@ -545,18 +545,19 @@ class Engine:
             self.nb_n[b, i] = 0
             ncx, ncy = self.ncx[b], self.ncy[b]
             lx, off = self.lx[b], self.offset[b]
-            if ncx < 3 or ncy < 3:
-                # small cell: every cell once (the minimum image picks the image)
-                for c in range(ncx * ncy):
-                    for s in range(ti.min(self.cell_n[b, c], self.cell_cap)):
-                        self._consider(b, i, self.cell_p[b, c, s])
-            else:
-                ri = self.x[b, i]
-                cwx = lx / ncx
-                _, cy = self._cell_of(b, ri)
-                reach = self.cell_width_min
-                for dy in ti.static(range(-1, 2)):
-                    row = cy + dy
+            ri = self.x[b, i]
+            cwx = lx / ncx
+            _, cy = self._cell_of(b, ri)
+            reach = self.cell_width_min
+            small = ncx < 3 or ncy < 3   # small cell: every cell once (the minimum image
+            rows = 3                     # picks the image); otherwise the 3 rows around i
+            if small:
+                rows = ncy
+            for r in range(rows):
+                row = r
+                c_lo, c_hi = 0, ncx - 1
+                if not small:
+                    row = cy + r - 1
                     xq = ri[0]
                     if row < 0:  # partners at the top, seen through the image below
                         row += ncy
@@ -566,13 +567,13 @@ class Engine:
                         xq -= off
                     c_lo = ti.cast(ti.floor((xq - reach + 0.5 * lx) / cwx), ti.i32)
                     c_hi = ti.cast(ti.floor((xq + reach + 0.5 * lx) / cwx), ti.i32)
-                    for cc in range(c_lo, c_hi + 1):
-                        col = cc % ncx
-                        if col < 0:
-                            col += ncx
-                        c = row * ncx + col
-                        for s in range(ti.min(self.cell_n[b, c], self.cell_cap)):
-                            self._consider(b, i, self.cell_p[b, c, s])
+                for cc in range(c_lo, c_hi + 1):
+                    col = cc % ncx
+                    if col < 0:
+                        col += ncx
+                    c = row * ncx + col
+                    for s in range(ti.min(self.cell_n[b, c], self.cell_cap)):
+                        self._consider(b, i, self.cell_p[b, c, s])
             # carry the tangential history of pairs that stay listed (SPEC 3)
             for k in range(self.nb_n[b, i]):
                 j = self.nb_new[b, i, k]
