@@ -608,6 +608,16 @@ class Engine:
         self._each("forces", advance)
 
     @ti.func
+    def _velocities(self, b, i, advance: ti.template()):
+        """What the contact law sees of grain i: in a real step the half-step velocity, the
+        predicted full-step velocity and the half-step spin; otherwise (forces re-evaluated at
+        the present state) the present velocity twice and the present spin."""
+        u, p, w = self.uh[b, i], self.up[b, i], self.omegah[b, i]
+        if ti.static(not advance):
+            u, p, w = self.u[b, i], self.u[b, i], self.omega[b, i]
+        return u, p, w
+
+    @ti.func
     def _forces(self, b, blk, advance: ti.template()):
         """Phase 6 of block blk of system b."""
         if self.running[b]:
@@ -620,13 +630,7 @@ class Engine:
             acc = ti.Vector.zero(ti.f64, NRAW)
             for i in range(blk * self.BS, ti.min((blk + 1) * self.BS, self.N)):
                 ri = self.x[b, i]
-                ui = self.uh[b, i]
-                pi = self.up[b, i]
-                wi = self.omegah[b, i]
-                if ti.static(not advance):
-                    ui = self.u[b, i]
-                    pi = self.u[b, i]
-                    wi = self.omega[b, i]
+                ui, pi, wi = self._velocities(b, i, advance)
                 radius_i = 0.5 * self.diameter[b, i]
                 mi = self.mass[b, i]
                 f = ti.Vector([0.0, 0.0])
@@ -645,13 +649,7 @@ class Engine:
                         dist = dist2 * inv_dist
                         n = dr * inv_dist
                         t = ti.Vector([-n[1], n[0]])
-                        uj = self.uh[b, j]
-                        pj = self.up[b, j]
-                        wj = self.omegah[b, j]
-                        if ti.static(not advance):
-                            uj = self.u[b, j]
-                            pj = self.u[b, j]
-                            wj = self.omega[b, j]
+                        uj, pj, wj = self._velocities(b, j, advance)
                         # tangential increment: half-step velocities (midpoint rule);
                         # normal damping: predicted full-step velocities (VV predictor)
                         du = ui - uj

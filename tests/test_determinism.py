@@ -6,6 +6,7 @@ import subprocess
 import sys
 
 import numpy as np
+import pytest
 
 SCRIPT = """
 import sys, numpy as np
@@ -38,8 +39,6 @@ def test_one_and_two_threads_and_both_parallel_modes_agree_bitwise(tmp_path):
 
 
 def test_auto_parallel_mode_follows_the_cost_model():
-    import pytest
-
     from activegran.engine import choose_parallel
 
     cpu = dict(arch="cpu", threads=2)
