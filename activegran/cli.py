@@ -147,6 +147,7 @@ def _resume(args) -> int:
 
 def format_summary(s: dict, path, sim=None) -> str:
     """The closing one-screen summary of a run."""
+    from .observables import orientation_text
 
     def pm(key, fmt=".4f"):
         v, e = s[key], s.get(key + "_err", float("nan"))
@@ -164,8 +165,7 @@ def format_summary(s: dict, path, sim=None) -> str:
         f"  zeta        = {pm('sliding_fraction', '.3f')}",
         f"  delta_Z     = {pm('delta_z', '.3f')}",
         f"  delta_sigma = {pm('delta_sigma')}",
-        f"  angle e-x   = {pm('angle_fx', '.3f')} rad (amplitude {s['amp_fx']:.3f})",
-        f"  angle e-v   = {pm('angle_fv', '.3f')} rad (amplitude {s['amp_fv']:.3f})",
+        *orientation_text(s),
     ]
     if sim is not None and getattr(sim, "wall_time", None):
         n = sim.configs[0].system.particles

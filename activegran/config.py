@@ -178,6 +178,7 @@ SHARED_KEYS = ("system.particles", "system.diameter_min", "system.diameter_max",
 MAX_DISPERSITY = 10.0     # diameter_max / diameter_min: the cell list grows as its square
 FIELD_LIMIT = 2**31 - 1   # elements of one Taichi field (32-bit indices): N * neighbour_capacity
 MAX_STEPS = 2**52         # time steps a float64 clock can count (t + dt == t beyond)
+DENSEST = math.pi / (2 * math.sqrt(3))   # area fraction of the densest disk packing (hexagonal)
 
 
 def _check_value(where: str, f: dataclasses.Field, value):
@@ -246,6 +247,33 @@ def _cross_checks(cfg: Config):
             "(the neighbour list is one Taichi field with 32-bit indices): lower one of them"
         )
     _clock_checks(cfg)
+    _size_check(cfg)
+
+
+def smallest_system(cfg: Config) -> int:
+    """The fewest grains whose box stays wider than twice the neighbour reach
+    (``diameter_max + engine.skin``) at the densest packing (area fraction
+    :data:`DENSEST`): below that a grain meets two images of one partner, which the
+    neighbour list cannot hold."""
+    reach = cfg.system.diameter_max + cfg.engine.skin
+    return math.floor((2 * reach) ** 2 * DENSEST / _mean_grain_area(cfg.system)) + 1
+
+
+def _mean_grain_area(s: SystemSection) -> float:
+    """Mean disk area for diameters uniform in [diameter_min, diameter_max]."""
+    return math.pi / 4 * (s.diameter_min**2 + s.diameter_min * s.diameter_max
+                          + s.diameter_max**2) / 3
+
+
+def _size_check(cfg: Config):
+    n = smallest_system(cfg)
+    if cfg.system.particles < n:
+        s = cfg.system
+        side = math.sqrt(s.particles * _mean_grain_area(s) / DENSEST)
+        raise ConfigError(
+            f"system.particles = {s.particles} is too few: their box (side about {side:.2g} d "
+            f"once packed) is narrower than twice the neighbour reach, system.diameter_max + "
+            f"engine.skin = {s.diameter_max + cfg.engine.skin:g} d; use at least {n} grains")
 
 
 def _clock_checks(cfg: Config):

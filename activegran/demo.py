@@ -186,19 +186,11 @@ class DemoLoop:
 
     # ------------------------------------------------------------------ helpers
     def _readout_from(self, row) -> dict:
-        from activegran.engine import INSTANT
+        from activegran.observables import from_means
 
-        v = dict(zip(INSTANT, np.asarray(row, dtype=float)))
-        pressure = self.config.flow.pressure
-        z = v["coordination"]
-        zeta = v["sliding_per_grain"] / z if z > 0 else 0.0
-        return dict(
-            mu=float(-v["sigma_xy"] / pressure),
-            phi=float(v["area_fraction"]),
-            coordination=float(z),
-            sliding_fraction=float(zeta),
-            delta_z=float(3.0 + zeta - z),
-        )
+        v = from_means(row, self.config.flow.pressure)
+        return {k: float(v[k]) for k in ("mu", "phi", "coordination", "sliding_fraction",
+                                         "delta_z")}
 
 
 # ---------------------------------------------------------------------- offscreen

@@ -40,30 +40,12 @@ import numpy as np
 from . import backend
 from .config import PARALLEL
 from .geometry import taichi_funcs
+from .observables import INSTANT
 
 ti = backend.init()
 
 from .contact import ContactLaw, evaluate  # noqa: E402  (needs Taichi initialised)
 
-# Instantaneous per-system observables computed every step (phase 7).
-INSTANT = (
-    "sigma_xx",
-    "sigma_xy",
-    "sigma_yx",
-    "sigma_yy",
-    "kinetic_xx",
-    "kinetic_xy",
-    "kinetic_yy",
-    "coordination",
-    "sliding_per_grain",
-    "velocity_cm_x",
-    "velocity_cm_y",
-    "kinetic_energy",
-    "rotational_energy",
-    "area_fraction",
-    "box_lx",
-    "box_ly",
-)
 _Q = {name: k for k, name in enumerate(INSTANT)}
 NQ = len(INSTANT)
 Q = SimpleNamespace(**_Q)  # Q.sigma_xx: column of that observable
@@ -349,16 +331,20 @@ class Engine:
         if self.running[b]:
             dt = self.time_step[None]
             rate = self.shear_rate[b]
-            # locostat (SPEC 4): exact exponential relaxation of v_cm and of the excursion
+            # locostat (SPEC 4): v_cm and the centre-of-mass excursion each shrink by
+            # exp(-dt/T) a step; the excursion grows by the drift of this step, made at the
+            # corrected velocity (docs/model.md)
             vcm = ti.Vector([self.inst[b, Q.velocity_cm_x], self.inst[b, Q.velocity_cm_y]])
-            self.drift[b] += dt * vcm
             self.loco_v[b] = ti.Vector([0.0, 0.0])
             self.loco_x[b] = ti.Vector([0.0, 0.0])
             if self.loco_time[b] > 0.0:
                 c = 1.0 - ti.exp(-dt / self.loco_time[b])
                 self.loco_v[b] = c * vcm
+                self.drift[b] += dt * (vcm - self.loco_v[b])
                 self.loco_x[b] = c * self.drift[b]
                 self.drift[b] -= self.loco_x[b]
+            else:
+                self.drift[b] += dt * vcm
             # barostat (SPEC 4): d ln L/dt = (s - P)/(K T_b), integrated exactly over dt
             sx, sy = 1.0, 1.0
             if self.baro_coef[b] > 0.0:

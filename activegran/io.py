@@ -24,6 +24,7 @@ import os
 import re
 import shutil
 import subprocess
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -31,7 +32,13 @@ import numpy as np
 from . import __version__
 from .frame import Box, Frame
 
-SCHEMA_VERSION = 1
+SCHEMA_VERSION = 2
+# Schema 1 (before the axial e-x statistics): its summary has angle_fx / amp_fx / angle_fv /
+# amp_fv (first harmonics, radians) instead of axis_ex / angle_ev (docs/model.md); it is
+# read with a one-line note.
+OLD_SCHEMAS = {1: "written before the axial orientation statistics: its summary has the old "
+                  "angle_fx/angle_fv (first harmonic, radians) and no axis_ex/angle_ev; rerun "
+                  "the point to get them"}
 DISK_RESERVE_MB = int(os.environ.get("ACTIVEGRAN_DISK_RESERVE_MB", "32"))
 
 
@@ -97,6 +104,19 @@ def _series_datasets(f) -> dict:
     return out
 
 
+def text(value) -> np.bytes_:
+    """A string as stored in run files: fixed-length UTF-8 bytes.  Variable-length strings
+    live in HDF5's global heap, and a damaged global heap can make HDF5 loop for ever."""
+    return np.bytes_(str(value).encode("utf-8"))
+
+
+def as_str(value):
+    """What :func:`text` stored, back as ``str`` (other values unchanged)."""
+    if isinstance(value, bytes):
+        return value.decode("utf-8", errors="replace")
+    return value
+
+
 def _append(g, value, step, time):
     n = g["value"].shape[0]
     for key, v in (("value", value), ("step", step), ("time", time)):
@@ -110,26 +130,26 @@ def _skeleton(f, config_toml, seed, diameter, mass, attrs):
     h = f.create_group("h5md")
     h.attrs["version"] = np.array([1, 1])
     h.attrs["activegran_schema"] = SCHEMA_VERSION
-    h.create_group("author").attrs["name"] = "activegran user"
+    h.create_group("author").attrs["name"] = text("activegran user")
     c = h.create_group("creator")
-    c.attrs["name"] = "activegran"
-    c.attrs["version"] = __version__
+    c.attrs["name"] = text("activegran")
+    c.attrs["version"] = text(__version__)
     grains = f.create_group("particles/grains")
     box = grains.create_group("box")
     box.attrs["dimension"] = 2
     box.attrs["boundary"] = np.array([b"periodic", b"periodic"])
-    box.attrs["lees_edwards"] = "image above shifted by edges[1,0] along x"
+    box.attrs["lees_edwards"] = text("image above shifted by edges[1,0] along x")
     grains.create_dataset("diameter", data=np.asarray(diameter, dtype="f8"))
     grains.create_dataset("mass", data=np.asarray(mass, dtype="f8"))
     p = f.create_group("parameters")
-    p.create_dataset("config", data=config_toml)
-    p.create_dataset("version", data=__version__)
-    p.create_dataset("git_commit", data=git_commit())
+    p.create_dataset("config", data=text(config_toml))
+    p.create_dataset("version", data=text(__version__))
+    p.create_dataset("git_commit", data=text(git_commit()))
     p.create_dataset("seed", data=int(seed))
     for k, v in (attrs or {}).items():
-        p.attrs[k] = v
+        p.attrs[k] = text(v) if isinstance(v, str) else v
     f.create_group("observables")
-    f.attrs["status"] = "running"
+    f.attrs["status"] = text("running")
 
 
 class RunWriter:
@@ -177,7 +197,7 @@ class RunWriter:
             ds.resize(n, axis=0)
         if "summary" in f:
             del f["summary"]
-        f.attrs["status"] = "running"
+        f.attrs["status"] = text("running")
         if "failure" in f.attrs:
             del f.attrs["failure"]
         self.n = int(f["particles/grains/diameter"].shape[0])
@@ -241,17 +261,17 @@ class RunWriter:
         for k, v in summary.items():
             if k in g:
                 del g[k]
-            g.create_dataset(k, data=v)
-        self.f.attrs["status"] = status
+            g.create_dataset(k, data=text(v) if isinstance(v, str) else v)
+        self.f.attrs["status"] = text(status)
         self.f.flush()
 
     def set_status(self, status: str, failure: str | None = None):
         """``running``, ``interrupted`` (checkpoint written, resumable), ``complete`` or
         ``failed`` (with the one-line ``failure`` message)."""
         with self._writing():
-            self.f.attrs["status"] = status
+            self.f.attrs["status"] = text(status)
             if failure is not None:
-                self.f.attrs["failure"] = failure
+                self.f.attrs["failure"] = text(failure)
             self.f.flush()
 
     def close(self):
@@ -388,10 +408,10 @@ class _RunFileAttrs:
         return self.node._read(f"the attributes of {self.node.name}", fn, *args)
 
     def __getitem__(self, key):
-        return self._read(self.node.h5.attrs.__getitem__, key)
+        return as_str(self._read(self.node.h5.attrs.__getitem__, key))
 
     def get(self, key, default=None):
-        return self._read(self.node.h5.attrs.get, key, default)
+        return as_str(self._read(self.node.h5.attrs.get, key, default))
 
     def __contains__(self, key) -> bool:
         return self._read(self.node.h5.attrs.__contains__, key)
@@ -444,7 +464,9 @@ def _check_run_file(f: RunFile, p: Path):
         raise RunFileError(f"{p} has an activegran schema version that is not an integer: not an "
                            "activegran run file, or a damaged one")
     schema = int(schema)
-    if schema != SCHEMA_VERSION:
+    if schema in OLD_SCHEMAS:
+        note(f"{p} has schema version {schema}, {OLD_SCHEMAS[schema]}")
+    elif schema != SCHEMA_VERSION:
         raise RunFileError(
             f"{p} has schema version {schema}; this activegran reads version {SCHEMA_VERSION}: "
             "read it with the activegran that wrote it"
@@ -454,11 +476,21 @@ def _check_run_file(f: RunFile, p: Path):
         raise RunFileError(f"{p} is damaged or incomplete: it has no /{', /'.join(missing)}")
 
 
+def note(message: str):
+    """A one-line note on standard error, once per message in a process."""
+    if message not in _NOTED:
+        _NOTED.add(message)
+        print(f"activegran: note: {message}", file=sys.stderr)
+
+
+_NOTED: set = set()
+
+
 def read_summary(path) -> dict:
     with open_run(path) as f:
         if "summary" not in f:
             raise RunFileError(f"{path} has no summary (run unfinished or failed)")
-        return {k: f["summary"][k][()] for k in f["summary"]}
+        return {k: as_str(f["summary"][k][()]) for k in f["summary"]}
 
 
 def read_observables(path) -> dict:
@@ -502,5 +534,4 @@ def read_frame(path, index: int = -1) -> Frame:
 
 def read_config_text(path) -> str:
     with open_run(path) as f:
-        v = f["parameters/config"][()]
-        return v.decode() if isinstance(v, bytes) else str(v)
+        return str(as_str(f["parameters/config"][()]))

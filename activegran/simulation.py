@@ -39,7 +39,7 @@ from pathlib import Path
 
 import numpy as np
 
-from . import backend, checkpoint, geometry, stats, units
+from . import backend, checkpoint, geometry, observables, stats, units
 from .config import SHARED_KEYS, SHARED_SECTIONS, Config, from_dict, to_dict
 from .executors import one_line
 from .frame import Box, Frame
@@ -52,8 +52,8 @@ RUNAWAY_PHI = (0.01, 0.95)              # area fractions outside: the box explod
 
 SUMMARY_KEYS = (
     "inertial_number", "activity", "mu", "phi", "coordination", "sliding_fraction",
-    "delta_z", "delta_sigma", "angle_fx", "angle_fv", "amp_fx", "amp_fv", "frac_dz2",
-    "sigma_yy", "kinetic_yy", "mu_kinetic", "strain_averaged",
+    "delta_z", "delta_sigma", "axis_ex", "amp_ex", "amp_ex_floor", "angle_ev", "amp_ev",
+    "amp_ev_floor", "frac_dz2", "sigma_yy", "kinetic_yy", "mu_kinetic", "strain_averaged",
 )
 
 
@@ -144,13 +144,13 @@ class Simulation:
             parallel=cfg.engine.parallel,
         )
         e = self.engine
-        for b, st in enumerate(self.states):
+        for b, (st, c) in enumerate(zip(self.states, configs)):
             e.set_box(b, *st["box"])
-            p = cfg.preparation
+            p = c.preparation
             e.set_system(
                 b, mode=MODE_COMPRESS, running=1, shear_rate=0.0, force_target=0.0,
-                baro_coef=1.0 / (p.modulus * p.relaxation_time) / cfg.flow.pressure,
-                baro_total=int(cfg.barostat.stress == "total"), loco_time=0.0, ramp_strain=0.0,
+                baro_coef=1.0 / (p.modulus * p.relaxation_time) / c.flow.pressure,
+                baro_total=int(c.barostat.stress == "total"), loco_time=0.0, ramp_strain=0.0,
             )
         self._load_all()
         e.init_system_sums()
@@ -521,8 +521,6 @@ class Simulation:
 
     def _sample(self, b: int, record: bool = True):
         """Interval averages since the last sample of system b (SPEC 6)."""
-        from .engine import INSTANT
-
         self._observe_all()
         t = self.tracks[b]
         acc, steps = self._acc[b], int(self._acc_steps[b])
@@ -533,31 +531,13 @@ class Simulation:
             return
         mean = (acc - t.last_acc) / (steps - t.last_acc_steps)
         t.last_acc, t.last_acc_steps = acc.copy(), steps
-        v = dict(zip(INSTANT, mean))
-        cfg = self.configs[b]
-        P = cfg.flow.pressure
         strain, time_, step = (c[b] for c in self._clock)
-        z = v["coordination"]
-        zeta = v["sliding_per_grain"] / z if z > 0 else 0.0
-        centres_x, centres_v = _angle_centres(self.engine.nbins)
-        ax, mx = stats.first_harmonic(self._hist_x[b], centres_x)
-        av, mv = stats.first_harmonic(self._hist_v[b], centres_v)
         dz = self._dz[b]
         dz_hist = np.histogram(dz, bins=DZ_BINS)[0]
-        sample = dict(
-            strain=float(strain), time=float(time_),
-            mu=-v["sigma_xy"] / P,                       # tau = -sigma_xy > 0 (see docs)
-            mu_kinetic=-(v["sigma_xy"] + v["kinetic_xy"]) / P,
-            phi=v["area_fraction"],
-            sigma_xx=v["sigma_xx"], sigma_xy=v["sigma_xy"], sigma_yx=v["sigma_yx"],
-            sigma_yy=v["sigma_yy"], kinetic_xx=v["kinetic_xx"], kinetic_xy=v["kinetic_xy"],
-            kinetic_yy=v["kinetic_yy"], coordination=z, sliding_fraction=zeta,
-            delta_z=3.0 + zeta - z, delta_sigma=v["sigma_xx"] / P - 1.0,
-            kinetic_energy=v["kinetic_energy"], rotational_energy=v["rotational_energy"],
-            box_lx=v["box_lx"], box_ly=v["box_ly"],
-            angle_fx=float(ax), amp_fx=float(mx), angle_fv=float(av), amp_fv=float(mv),
-            frac_dz2=float(np.mean(np.abs(dz - 2.0) < DZ_NEAR_TWO)),
-        )
+        sample = dict(strain=float(strain), time=float(time_),
+                      **observables.from_means(mean, self.configs[b].flow.pressure),
+                      **observables.orientation_sample(self._hist_x[b], self._hist_v[b]),
+                      frac_dz2=float(np.mean(np.abs(dz - 2.0) < DZ_NEAR_TWO)))
         t.samples.append(sample)
         t.hist_x.append(self._hist_x[b].copy())
         t.hist_v.append(self._hist_v[b].copy())
@@ -694,13 +674,10 @@ class Simulation:
             out[key], out[key + "_err"] = stats.block_average(
                 [t.samples[k][key] for k in keep], blocks)
         nb = self.engine.nbins
-        centres_x, centres_v = _angle_centres(nb)
-        for key, hists, centres in (("fx", t.hist_x, centres_x), ("fv", t.hist_v, centres_v)):
-            h = np.array([hists[k] for k in keep]) if keep else np.zeros((0, nb))
-            ang, amp = stats.first_harmonic(h.sum(axis=0), centres) if keep else (np.nan, np.nan)
-            out[f"angle_{key}"] = float(ang)
-            out[f"amp_{key}"] = float(amp)
-            out[f"angle_{key}_err"] = stats.circular_block_error(h, centres, blocks) if keep else np.nan
+        hists = {k: np.array([h[i] for i in keep]).reshape(-1, nb) for k, h in
+                 (("x", t.hist_x), ("v", t.hist_v))}
+        out.update(observables.orientation_summary(hists["x"], hists["v"],
+                                                   cfg.system.particles, blocks))
         dzh = np.array([t.dz_hist[k] for k in keep]).sum(axis=0) if keep else np.zeros(len(DZ_BINS) - 1)
         out["dz_hist"] = dzh
         strains = [t.samples[k]["strain"] for k in keep]
@@ -717,12 +694,6 @@ def _barostat_coefficient(cfg, derived) -> float:
     if not cfg.barostat.enabled:
         return 0.0
     return 1.0 / (cfg.barostat.modulus * cfg.flow.pressure * derived.barostat_time)
-
-
-def _angle_centres(bins: int):
-    """Bin centres of the orientation histograms: e vs x in [0, 2pi), e to v in [-pi, pi)."""
-    centres_x = (np.arange(bins) + 0.5) * 2 * np.pi / bins
-    return centres_x, centres_x - np.pi
 
 
 def _bar(progress, total, desc):

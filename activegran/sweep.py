@@ -392,8 +392,10 @@ def inspect_run_file(path, expected_toml: str | None = None) -> tuple[dict | Non
     missing = [k for k in wanted if k not in summary]
     if missing:
         return None, f"has a summary without {', '.join(missing)}"
+    from .analysis.report import MAY_BE_UNDETERMINED
+
     bad = []
-    for k in wanted:
+    for k in (k for k in wanted if k not in MAY_BE_UNDETERMINED):
         try:
             if not np.all(np.isfinite(np.asarray(summary[k], dtype=float))):
                 bad.append(k)

@@ -18,7 +18,7 @@ from activegran.units import standard_damping_ratio  # noqa: E402
 def make_engine(x, u, diameter, box, *, shear_rate=0.0, stiffness=1e4, restitution=1.0,
                 friction=0.0, stiffness_ratio=0.5, damping_ratio=None, dt=None, omega=None,
                 theta=None, force=0.0, skin=0.3, systems=1, max_box=(12.0, 12.0), capacity=32,
-                offset=0.0):
+                offset=0.0, pressure=1.0, lever_arm="contact_point"):
     """An Engine holding one hand-built system (copied into every system slot)."""
     x = np.asarray(x, float)
     n = len(x)
@@ -31,9 +31,9 @@ def make_engine(x, u, diameter, box, *, shear_rate=0.0, stiffness=1e4, restituti
         dt = 0.02 * np.pi * np.sqrt(m_eff / stiffness)
     e = Engine(systems, n, time_step=dt, normal_stiffness=stiffness,
                tangential_stiffness=stiffness * stiffness_ratio, friction=friction,
-               damping_ratio=damping_ratio, pressure=1.0, skin=skin,
+               damping_ratio=damping_ratio, pressure=pressure, skin=skin,
                max_diameter=max(1.2, diameter.max()), min_diameter=min(0.8, diameter.min()),
-               max_box=max_box, neighbour_capacity=capacity)
+               max_box=max_box, neighbour_capacity=capacity, lever_arm=lever_arm)
     fields = dict(x=x, u=np.asarray(u, float), diameter=diameter, mass=mass,
                   inertia=mass * diameter**2 / 8,
                   omega=np.zeros(n) if omega is None else np.asarray(omega, float),

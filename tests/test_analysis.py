@@ -61,11 +61,15 @@ def synthetic_index(rng, activities=np.linspace(0, 1, 11), inertial=np.geomspace
         "coordination": 3.5 - 0.8 * a, "sliding_fraction": 0.1 + 0.0 * a,
         "delta_z": delta_z + rng.normal(0, noise, n),
         "delta_sigma": C_SIGMA * np.clip(a - A_T, 0, None) + rng.normal(0, noise, n),
-        "angle_fx": 0.3 * a, "angle_fv": 0.5 + 0.1 * a, "amp_fx": 0.1 * a, "amp_fv": 0.2 * a,
+        "axis_ex_raw": 30 * a, "amp_ex": 0.1 * a, "amp_ex_floor": np.full(n, 0.05),
+        "angle_ev_raw": 10 + 5 * a, "amp_ev": 0.2 * a, "amp_ev_floor": np.full(n, 0.05),
         "frac_dz2": 0.1 + 0.4 * a, "strain_averaged": np.full(n, 120.0),
     }
+    for angle, amp in (("axis_ex", "amp_ex"), ("angle_ev", "amp_ev")):   # NaN: undetermined
+        table[angle] = np.where(table[amp] > table[amp + "_floor"], table[angle + "_raw"], np.nan)
+        table[angle + "_err"] = np.where(np.isfinite(table[angle]), err, np.nan)
     for name in ("mu", "phi", "coordination", "sliding_fraction", "delta_z", "delta_sigma",
-                 "angle_fx", "angle_fv", "frac_dz2"):
+                 "frac_dz2"):
         table[name + "_err"] = err.copy()
     if histograms:
         centres = np.linspace(-3, 3, 25)[:-1] + 0.125

@@ -49,11 +49,13 @@ def test_momentum_conserved_without_active_force():
                     omega=np.random.default_rng(2).normal(0, 1, len(x)))
     m = e.mass.to_numpy()[0][:, None]
     p0 = (m * e.u.to_numpy()[0]).sum(axis=0)
-    for _ in range(3000):
-        e.step()
+    contacts = 0
+    for _ in range(30):
+        e.advance(100)
+        contacts += int(e.contacts.to_numpy().sum())
     p1 = (m * e.u.to_numpy()[0]).sum(axis=0)
     np.testing.assert_allclose(p1, p0, atol=1e-12)
-    assert e.contacts.to_numpy().sum() > 0 or e.rebuilds[0] > 1
+    assert contacts > 20    # the gas really collides (contacts seen at 30 instants)
 
 
 def test_active_force_pushes_centre_of_mass():

@@ -43,7 +43,6 @@ def test_loop_advances_and_reads_out(loop):
     assert values["strain"] > strain
     assert set(values) >= {"mu", "phi", "delta_z", "coordination", "sliding_fraction"}
     assert 0.0 < values["phi"] < 1.0 and np.isfinite(values["mu"])
-    assert values["delta_z"] == pytest.approx(3.0 + values["sliding_fraction"] - values["coordination"])
     loop.paused = True
     try:
         loop.step_frame()
@@ -51,6 +50,28 @@ def test_loop_advances_and_reads_out(loop):
         assert "(paused)" in loop.caption()
     finally:
         loop.paused = False
+
+
+def test_readout_is_the_state_shown(loop):
+    """With one step a frame, the readout is that step's state: Z, zeta and delta_Z as the
+    per-grain contact counts give them, phi as the grains and the box give it."""
+    engine = loop.sim.engine
+    every = loop.steps_per_frame
+    loop.steps_per_frame = 1
+    try:
+        values = loop.step_frame()
+    finally:
+        loop.steps_per_frame = every
+    contacts = engine.contacts.to_numpy()[0].sum()
+    sliding = engine.sliding.to_numpy()[0].sum()
+    assert contacts > 0
+    z = contacts / N
+    assert values["coordination"] == pytest.approx(z, rel=1e-12)
+    assert values["sliding_fraction"] == pytest.approx(sliding / contacts, rel=1e-12)
+    assert values["delta_z"] == pytest.approx(3.0 + sliding / contacts - z, rel=1e-12)
+    d = engine.diameter.to_numpy()[0]
+    area = float(engine.lx[0]) * float(engine.ly[0])
+    assert values["phi"] == pytest.approx(np.sum(np.pi * d**2 / 4) / area, rel=1e-12)
 
 
 def test_activity_changes_the_active_force(loop):

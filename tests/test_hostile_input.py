@@ -18,9 +18,6 @@ import json
 import math
 import re
 import shutil
-import subprocess
-import sys
-import textwrap
 import time
 import tomllib
 import zlib
@@ -276,8 +273,20 @@ def test_huge_sizes_are_refused_before_anything_is_allocated(overrides, key):
 
 
 def test_what_a_researcher_needs_stays_allowed():
-    for n in (2, 1000, 10**6, 10**7):
+    for n in (11, 1000, 10**6, 10**7):
         assert config.load(overrides={"system.particles": n}).system.particles == n
+
+
+@pytest.mark.parametrize("over, smallest", [({}, 11), ({"engine.skin": 0.1}, 8),
+                                            ({"system.diameter_max": 1.0}, 10)])
+def test_too_few_grains_for_their_box_are_refused_before_any_kernel(over, smallest):
+    """The box of N grains, once packed, must be wider than twice the neighbour reach; else
+    a grain meets two images of one partner (the preparation then failed with an overlap)."""
+    assert config.smallest_system(config.load(overrides=over)) == smallest
+    config.load(overrides={**over, "system.particles": smallest})
+    with pytest.raises(config.ConfigError) as exc:
+        config.load(overrides={**over, "system.particles": smallest - 1})
+    one_line_naming(str(exc.value), ["system.particles", f"at least {smallest} grains"])
     config.load(overrides={"system.particles": 10**6, "engine.neighbour_capacity": 1024})
     config.load(overrides={"flow.inertial_number": 1e-4, "run.strain": 110.0})  # the paper's slowest
     config.load(overrides={"system.diameter_min": 0.5, "system.diameter_max": 2.0})
@@ -572,7 +581,7 @@ damage = st.one_of(
     st.tuples(st.just("missing")),
     st.tuples(st.just("foreign"), st.lists(st.sampled_from(FOREIGN_NAMES), max_size=4, unique=True),
               st.one_of(st.none(), st.sampled_from([1, 999, 0, -1, "1", 1.5, [1, 1], b"x", True]))),
-    st.tuples(st.just("schema"), st.sampled_from([999, 2, 0, -1, "one", 1.5, [1, 2], 2**40])),
+    st.tuples(st.just("schema"), st.sampled_from([999, 1, 3, 0, -1, "one", 1.5, [1, 2], 2**40])),
     st.tuples(st.just("missing member"), st.integers(0, 10**6)),
     st.tuples(st.just("index damaged"), st.integers(0, 10**6), st.integers(0, 40), st.integers(1, 64),
               st.booleans()),
@@ -624,9 +633,6 @@ def make_damaged(case, good: Path, target: Path) -> Path:
             start = int(p[0] * min(len(b), 65536))
             p = p[1:]
         end = start + p[0]
-        # a damaged global heap makes HDF5 loop for ever (test_damaged_global_heap_...)
-        if any(start < hi and end > lo for lo, hi in global_heaps(data)):
-            start, end = 0, 0
         b[start:end] = rng.bytes(end - start) if p[1] else bytes(end - start)
         target.write_bytes(bytes(b))
     return target
@@ -716,26 +722,32 @@ def test_the_schema_version_is_in_every_run_file_and_checked(good_run, tmp_path)
     assert "schema version 999" in err
 
 
-@pytest.mark.xfail(strict=True, raises=subprocess.TimeoutExpired, reason=(
-    "HDF5 loops for ever reading a variable-length string from a damaged global heap; fix in "
-    "RunWriter (io.py): write strings fixed-length (np.bytes_), which needs no global heap"))
-def test_damaged_global_heap_gives_one_line_not_a_hang(good_run, tmp_path):
-    """Zeroing one object header in the global heap (where h5py keeps variable-length strings:
-    the config, the status attribute) makes HDF5 loop for ever when the string is read."""
-    data = bytearray(good_run.read_bytes())
-    for start, _ in global_heaps(bytes(data))[:1]:
-        data[start + 16:start + 32] = bytes(16)
-    path = tmp_path / "heap.h5"
-    path.write_bytes(bytes(data))
-    code = textwrap.dedent(f"""
-        from activegran import io
-        for read in (io.read_config_text, io.read_summary):
-            try:
-                read({str(path)!r})
-            except io.RunFileError as exc:
-                assert "\\n" not in str(exc)
-    """)
-    subprocess.run([sys.executable, "-c", code], check=True, timeout=10, capture_output=True)
+def test_old_schema_files_are_read_with_a_one_line_note(good_run, tmp_path, capsys):
+    old = make_damaged(("schema", 1), good_run, tmp_path / "old.h5")
+    assert io.read_summary(old)["mu"] == 0.5
+    assert io.read_frame(old, -1).n == 12
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "schema version 1" in err and str(old) in err
+    rc, _, err = check_cli(["info", old], allowed=(0,), candidates=[str(old)])
+    assert "complete" in _ and len(err.strip().splitlines()) <= 1
+
+
+def test_run_files_hold_no_variable_length_strings(good_run, tmp_path):
+    """Strings are stored fixed-length: HDF5 keeps variable-length ones in a global heap, and
+    a damaged global heap made HDF5 loop for ever reading them (the config, the status)."""
+    data = good_run.read_bytes()
+    assert global_heaps(data) == []
+    with h5py.File(good_run, "r") as f:
+        strings = []
+        f.visititems(lambda name, obj: strings.extend(
+            f"{name}@{k}" for k, v in obj.attrs.items() if isinstance(v, str)))
+        strings += [f"@{k}" for k, v in f.attrs.items() if isinstance(v, str)]
+        assert strings == []
+        assert f["parameters/config"].dtype.kind == "S"
+    # and they read back as text
+    with io.open_run(good_run) as f:
+        assert f.attrs["status"] == "complete"
+    assert io.read_config_text(good_run).startswith("[system]")
 
 
 # --------------------------------------------------------------------------- analyze

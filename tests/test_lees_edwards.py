@@ -27,24 +27,32 @@ def test_crossing_the_top_shifts_position_and_velocity():
 
 
 def test_dilute_gas_keeps_affine_profile():
+    """Free grains drifting through the sheared edge over and over: the non-affine velocity
+    u_x - gamma_dot y, read with the wrapped y, is what the unwrapped motion gives
+    (u_x0 - gamma_dot (y0 + u_y t)): the velocity jump at each crossing is exactly the
+    image's velocity, and grains at rest in the affine frame stay there."""
     rng = np.random.default_rng(5)
     lx = ly = 14.0
-    n = 24
-    x = rng.uniform(-7, 7, (n, 2))
+    n = 8      # mean free path about 50 d: most grains go through the edge without colliding
+    x = np.stack([np.linspace(-6.1, 6.1, n), rng.uniform(-7, 7, n)], axis=1)  # apart
     rate = 0.2
     u = np.zeros((n, 2))
     u[:, 0] = rate * x[:, 1]
+    u[2:, 1] = rng.choice([-1.0, 1.0], n - 2) * rng.uniform(15.0, 25.0, n - 2)
     e = make_engine(x, u, np.full(n, 0.5), (lx, ly), shear_rate=rate, restitution=0.9,
                     max_box=(14.0, 14.0))
-    samples = []
-    for _ in range(40):
-        for _ in range(250):
-            e.step()
+    samples, crossings = [], 0
+    y = e.x.to_numpy()[0][:, 1]
+    for k in range(1, 41):
+        e.advance(250)
         xs, us = e.x.to_numpy()[0], e.u.to_numpy()[0]
-        samples.append(us[:, 0] - rate * xs[:, 1])
+        unwrapped = u[:, 0] - rate * (x[:, 1] + u[:, 1] * k * 250 * e.dt)
+        samples.append(us[:, 0] - rate * xs[:, 1] - unwrapped)
+        crossings += int(np.sum(np.abs(xs[:, 1] - y) > ly / 2))   # came through the edge
+        y = xs[:, 1]
     resid = np.abs(np.concatenate(samples))
-    # the non-affine velocity stays zero when the gas does not collide
-    assert np.median(resid) < 1e-9
+    assert crossings > n              # the moving grains crossed the sheared edge often
+    assert np.median(resid) < 1e-9    # every grain that has not collided
     assert float(e.offset[0]) != 0.0
 
 

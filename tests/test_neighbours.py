@@ -43,15 +43,23 @@ def test_grid_equals_brute_force(lx, ly, frac, seed):
     offset = frac * lx
     e = make_engine(x, np.zeros((N, 2)), d, (lx, ly), offset=offset, skin=SKIN, capacity=48)
     expected = brute_force(x, d, lx, ly, offset)
-    assert listed(e) == expected
-    # lists are sorted by partner index and symmetric
+    got = listed(e)
+    assert got == expected
+    # the engine's lists are sorted by partner index and symmetric
     nb, cnt = e.nb.to_numpy()[0], e.nb_n.to_numpy()[0]
     for i in range(N):
         assert list(nb[i, : cnt[i]]) == sorted(nb[i, : cnt[i]])
-    assert all((j, i) in expected for i, j in expected)
-    # some pairs really go through the Lees-Edwards image
-    crossing = [p for p in expected if abs(x[p[0], 1] - x[p[1], 1]) > ly / 2]
-    assert crossing or len(expected) == 0
+    assert all((j, i) in got for i, j in got)
+    # each slot's stored image gives the minimum-image displacement of its pair
+    kk, mm = e.nb_k.to_numpy()[0], e.nb_m.to_numpy()[0]
+    for i in range(N):
+        for k in range(cnt[i]):
+            j = nb[i, k]
+            dr = x[i] - x[j] - kk[i, k] * np.array([offset, ly]) - mm[i, k] * np.array([lx, 0.0])
+            np.testing.assert_allclose(dr, geometry.displacement(x[i], x[j], lx, ly, offset)[0],
+                                       atol=1e-12)
+    # the crowded edges put pairs through the Lees-Edwards image into the engine's lists
+    assert any(kk[i, k] != 0 for i in range(N) for k in range(cnt[i]))
 
 
 def test_small_cell_uses_every_cell_once():

@@ -3,6 +3,7 @@
 import numpy as np
 import pytest
 
+from activegran import observables
 from tests.conftest import make_engine
 
 K = 1e4
@@ -36,6 +37,27 @@ def test_three_disks_hand_computed():
     zeta = 2 / 4
     assert inst["sliding_per_grain"] / inst["coordination"] == pytest.approx(zeta)
     np.testing.assert_allclose(e.delta_z.to_numpy()[0], [3.0, 1.5, 2.0])
-    assert 3 + zeta - 4 / 3 == pytest.approx(3 + inst["sliding_per_grain"] / inst["coordination"]
-                                            - inst["coordination"])
     assert inst["area_fraction"] == pytest.approx(3 * np.pi / 4 / area)
+    # what a sample (and so the summary) reports for this state, against the hand values:
+    # Z = 4/3, zeta = 2/4, delta_Z = 3 + 1/2 - 4/3 = 13/6; delta_sigma = sigma_xx/P - 1
+    values = observables.from_means(e.instant()[0], pressure=2.0)
+    assert values["coordination"] == pytest.approx(4 / 3)
+    assert values["sliding_fraction"] == pytest.approx(0.5)
+    assert values["delta_z"] == pytest.approx(13 / 6)
+    assert values["delta_sigma"] == pytest.approx(sxx / 2.0 - 1.0, rel=1e-3)
+    assert values["phi"] == pytest.approx(3 * np.pi / 4 / area)
+
+
+def test_friction_is_the_shear_stress_resisting_the_flow():
+    """mu = tau/P with tau = -sigma_xy: a pair sheared past each other (i above j moving
+    right, so the flow is gamma_dot > 0) pulls i back and j forward, and that is mu > 0."""
+    e = make_engine([[0.0, 0.49], [0.0, -0.49]], [[0.5, 0.0], [-0.5, 0.0]], [1.0, 1.0],
+                    (8.0, 8.0), restitution=1.0, friction=0.4)
+    e.step()
+    f_top = e.force.to_numpy()[0, 0]
+    assert f_top[0] < 0   # the grain above is held back by the one below
+    values = observables.from_means(e.instant()[0], pressure=1.0)
+    assert values["mu"] > 0
+    # sigma_xy = (1/2S) sum_i sum_j f_ij^x r_ij^y, here 2 f_x (top) * r^y / (2 S)
+    x = e.x.to_numpy()[0]
+    assert -values["mu"] == pytest.approx(f_top[0] * (x[0, 1] - x[1, 1]) / 64.0, rel=1e-9)

@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 from activegran import config, io
+from activegran.analysis.report import MAY_BE_UNDETERMINED
 from activegran.cli import main
 from activegran.simulation import SUMMARY_KEYS, Simulation
 
@@ -19,21 +20,26 @@ def small(**over):
 
 
 def test_barostat_holds_pressure_and_is_stable():
-    """sigma_yy -> P within 2 % (time average) at I = 0.01 and 0.3; stable at A = 1."""
+    """sigma_yy -> P within 2 % (time average) at I = 0.01 and 0.3; at A = 1 the contact
+    stress held at P, or with barostat.stress = total the contact + kinetic stress (then the
+    contact part is below P by the kinetic part); sheared passive grains resist: mu > 0."""
+    active = {"flow.inertial_number": 0.1, "flow.activity": 1.0, "run.strain": 3.0,
+              "run.transient_strain": 1.0}
     cfgs = [
         small(**{"flow.inertial_number": 0.01, "run.strain": 0.6, "run.transient_strain": 0.2}),
         small(**{"flow.inertial_number": 0.3, "run.strain": 15.0, "run.transient_strain": 3.0}),
-        small(**{"flow.inertial_number": 0.1, "flow.activity": 1.0, "run.strain": 3.0,
-                 "run.transient_strain": 1.0}),
+        small(**active),
+        small(**active, **{"barostat.stress": "total"}),
     ]
     sim = Simulation(cfgs)
     out = sim.run()
     assert out[0]["sigma_yy"] == pytest.approx(1.0, abs=0.02)
     assert out[1]["sigma_yy"] == pytest.approx(1.0, abs=0.02)
-    # active: finite, box neither collapsed nor exploded, pressure held on average
-    act = out[2]
-    assert np.isfinite(act["mu"]) and 0.3 < act["phi"] < 0.9
-    assert act["sigma_yy"] == pytest.approx(1.0, abs=0.05)
+    assert out[0]["mu"] > 0.1 and out[1]["mu"] > 0.2     # tau = -sigma_xy > 0 resists
+    contact, total = out[2], out[3]
+    assert contact["sigma_yy"] == pytest.approx(1.0, abs=0.02)
+    assert total["sigma_yy"] + total["kinetic_yy"] == pytest.approx(1.0, abs=0.02)
+    assert total["kinetic_yy"] > 0.02 and total["sigma_yy"] < contact["sigma_yy"] - 0.015
 
 
 def test_batch_equals_single_runs_and_does_not_leak():
@@ -59,11 +65,16 @@ def test_cli_run_writes_complete_file(tmp_path, capsys):
                "-q", "-o", str(out)])
     assert rc == 0
     text = capsys.readouterr().out
-    assert "mu" in text and "phi" in text
+    assert "mu" in text and "phi" in text and "noise floor" in text
     summary = io.read_summary(out)
     for key in SUMMARY_KEYS:
         assert key in summary, key
-        assert np.isfinite(summary[key]), key
+        if key in MAY_BE_UNDETERMINED:   # NaN only with its reason
+            assert np.isfinite(summary[key]) or summary[f"{key}_note"].startswith("undetermined")
+        else:
+            assert np.isfinite(summary[key]), key
+    for key in ("axis_ex", "angle_ev"):
+        assert f"{key} " in text or "undetermined" in text
     for key in ("mu_err", "phi_err", "coordination_err", "delta_z_err"):
         assert key in summary
     with io.open_run(out) as f:

@@ -43,10 +43,15 @@ from activegran.analysis.fits import (
 
 # Columns of the sweep index (SPEC 6); each of ERROR_COLUMNS has a ``NAME_err`` companion.
 ERROR_COLUMNS = ("mu", "phi", "coordination", "sliding_fraction", "delta_z", "delta_sigma",
-                 "angle_fx", "angle_fv", "frac_dz2")
+                 "frac_dz2")
+# orientation statistics (SPEC 6): e-x axis and e-v angle [deg], NaN when undetermined
+# (amplitude not above the noise floor), their raw values, amplitudes and floors
+ORIENTATION_COLUMNS = ("axis_ex", "axis_ex_err", "axis_ex_raw", "amp_ex", "amp_ex_floor",
+                       "angle_ev", "angle_ev_err", "angle_ev_raw", "amp_ev", "amp_ev_floor")
+MAY_BE_UNDETERMINED = ("axis_ex", "axis_ex_err", "angle_ev", "angle_ev_err")
 REQUIRED_COLUMNS = (("inertial_number", "activity") + ERROR_COLUMNS
                     + tuple(f"{c}_err" for c in ERROR_COLUMNS)
-                    + ("amp_fx", "amp_fv", "strain_averaged"))
+                    + ORIENTATION_COLUMNS + ("strain_averaged",))
 HISTOGRAM_COLUMN = "dz_hist"  # per-grain delta_Z counts over bin edges -3..3 (JSON list in CSV)
 HISTOGRAM_RANGE = (-3.0, 3.0)
 MIN_STRAIN = 100.0  # SPEC 6: average over a strain of at least 100
@@ -87,7 +92,7 @@ def load_index(path_or_dict) -> dict[str, np.ndarray]:
             raise ValueError(f"{source} cannot be read: {exc.strerror or exc}") from None
         raw = {name.strip(): [r[name] for r in rows] for name in reader.fieldnames}
     for name in REQUIRED_COLUMNS:
-        if name not in raw:
+        if name not in raw and name not in ORIENTATION_COLUMNS:
             raise ValueError(f"{source}: missing column '{name}'")
     n = len(raw["inertial_number"])
     table: dict[str, np.ndarray] = {}
@@ -169,6 +174,33 @@ def plot_versus_activity(ax, index: Table, name: str, scale: float = 1.0,
     ax.set_xlabel(r"activity $A$")
     ax.set_ylabel(ylabel or name)
     return ax
+
+
+def plot_orientation(ax_angle, ax_amp, index: Table, angle: str, amp: str,
+                     colorbar: bool = True):
+    """An orientation angle and its amplitude against ``A``, a line per ``I``: determined
+    angles filled with their errors, undetermined ones hollow at their raw value; the
+    amplitude's noise floor dashed."""
+    groups = by_inertial_number(index)
+    if not groups or amp not in index:
+        for ax in (ax_angle, ax_amp):
+            note_on_axes(ax, "no data" if not groups else
+                         f"the index has no {angle} (written before this statistic)")
+        return
+    colour = colour_scale(ax_angle, [i for i, _ in groups], r"inertial number $I$", log=True,
+                          colorbar=colorbar)
+    for i, s in groups:
+        a = s["activity"]
+        value, raw, err = column(s, angle), column(s, angle + "_raw"), column(s, angle + "_err")
+        known = np.isfinite(value)
+        ax_angle.plot(a, raw, "-", lw=0.8, color=colour(i))
+        ax_angle.errorbar(a[known], value[known], yerr=error_bars(err[known]), fmt="o", ms=4,
+                          capsize=2, color=colour(i))
+        ax_angle.plot(a[~known], raw[~known], "o", ms=4, mfc="none", color=colour(i))
+        ax_amp.plot(a, column(s, amp), "o-", ms=3, lw=1, color=colour(i))
+        ax_amp.plot(a, column(s, amp + "_floor"), "--", lw=0.8, color=colour(i))
+    for ax in (ax_angle, ax_amp):
+        ax.set_xlabel(r"activity $A$")
 
 
 def plot_dz_histograms(ax, table: Table, colorbar: bool = True):
@@ -349,12 +381,14 @@ def make_report(index, out_dir, *, rheology: RheologyFits | None = None,
 
     def angles(fig):
         axes = fig.subplots(2, 2)
-        specs = [("angle_fx", 180 / np.pi, r"most probable angle $e_i$ vs $x$ [deg]"),
-                 ("angle_fv", 180 / np.pi, r"most probable angle $e_i$ vs $v_i$ [deg]"),
-                 ("amp_fx", 1.0, r"first-harmonic amplitude ($e_i$ vs $x$)"),
-                 ("amp_fv", 1.0, r"first-harmonic amplitude ($e_i$ vs $v_i$)")]
-        for k, (ax, (name, scale, label)) in enumerate(zip(axes.ravel(), specs, strict=True)):
-            plot_versus_activity(ax, table, name, scale, label, colorbar=k % 2 == 1)
+        specs = [("axis_ex", "amp_ex", r"axis of $e_i$ vs $x$ [deg] (mod 180)",
+                  r"second-harmonic amplitude ($e_i$ vs $x$)"),
+                 ("angle_ev", "amp_ev", r"most probable angle $e_i$ to $v_i$ [deg]",
+                  r"first-harmonic amplitude ($e_i$ to $v_i$)")]
+        for k, (angle, amp, angle_label, amp_label) in enumerate(specs):
+            plot_orientation(axes[0, k], axes[1, k], table, angle, amp, colorbar=k == 1)
+            axes[0, k].set_ylabel(angle_label)
+            axes[1, k].set_ylabel(amp_label)
 
     figures = []  # (file name, figure size [in], caption, draw(figure))
 
@@ -388,8 +422,10 @@ def make_report(index, out_dir, *, rheology: RheologyFits | None = None,
         "the 3 smallest I; grey: the smallest I), and where it changes sign.",
         lambda f: iso.plot(f.add_subplot()))
     add("angles_of_a.png", (11, 8),
-        "Most probable orientation angles (vs x and vs the non-affine velocity) and "
-        "first-harmonic amplitudes against A, one line per I.",
+        "Orientation against A, one line per I: the axis of e_i vs x (second harmonic, "
+        "mod 180 deg) and the angle from e_i to the non-affine velocity v_i (first "
+        "harmonic), with block errors; hollow: undetermined (amplitude not above the "
+        "noise floor, dashed in the lower panels).",
         angles)
     add("frac_dz2_of_a.png", (6, 4.5),
         "Fraction of grains with delta_Z_i near 2 against A, one line per I.",
@@ -456,8 +492,10 @@ def _parameters(table, rheo, rig, newt, qs, nsd, iso, cv, lim) -> dict:
         warnings.append(f"{short} point(s) averaged over a strain < {MIN_STRAIN:g} (SPEC 6)")
     newt_by_a = {float(a): (f, g) for a, f, g in
                  zip(newt.activity, newt.fixed_slope_fits, newt.free_slope_fits, strict=True)}
-    qs_names = ("delta_z", "delta_sigma", "coordination", "sliding_fraction", "angle_fx",
-                "angle_fv", "frac_dz2")
+    if not all(c in table for c in ORIENTATION_COLUMNS):
+        warnings.append("the index has no e-x axis / e-v angle columns (its points were run "
+                        "before these statistics): rerun them for the orientation figure")
+    qs_names = ("delta_z", "delta_sigma", "coordination", "sliding_fraction", "frac_dz2")
     per_activity = []
     fits = zip(rheo.activity, rheo.mu_fits, rheo.phi_fits, strict=True)
     for k, (a, mu_fit, phi_fit) in enumerate(fits):
@@ -469,8 +507,7 @@ def _parameters(table, rheo, rig, newt, qs, nsd, iso, cv, lim) -> dict:
         entry["quasi_static"] = {
             "inertial_number": float(qs["inertial_number"][k]),
             **{n: _estimate(qs[n][k], qs[n + "_err"][k]) for n in qs_names},
-            "amp_fx": _estimate(qs["amp_fx"][k], np.nan),
-            "amp_fv": _estimate(qs["amp_fv"][k], np.nan),
+            **_orientation_estimates(qs, k),
         }
         per_activity.append(entry)
     gamma_max, g_max, interior = cv.max_fluidity
@@ -515,6 +552,20 @@ def _parameters(table, rheo, rig, newt, qs, nsd, iso, cv, lim) -> dict:
                                                       strict=True)],
         },
     }
+
+
+def _orientation_estimates(qs: dict, k: int) -> dict:
+    """The quasi-static orientation numbers of row k: each angle (null with the reason when
+    undetermined), its amplitude and noise floor."""
+    out = {}
+    for angle, amp in (("axis_ex", "amp_ex"), ("angle_ev", "amp_ev")):
+        a, f = (float(column(qs, n)[k]) for n in (amp, amp + "_floor"))
+        why = (f"undetermined: amplitude {a:.3g} is not above the noise floor {f:.3g}"
+               if np.isfinite(a) else "not in the index")
+        out[angle] = _estimate(column(qs, angle)[k], column(qs, angle + "_err")[k], why)
+        out[amp] = _estimate(a, np.nan)
+        out[amp + "_floor"] = _estimate(f, np.nan)
+    return out
 
 
 CSV_FIELDS = ("group", "activity", "phi", "parameter", "value", "error", "chi2_red",
@@ -603,7 +654,25 @@ def _markdown(p: dict, figures) -> str:
     used = p["rigidity_transition"]["activities_used"]
     lines += ["", (f"A_t from the falling part of mu_c(A) at A = {used} "
                    f"(selection {p['rigidity_transition']['selection']})."), ""]
-    lines += ["## Figures", ""]
+    lines += ["## Orientation at the smallest I of each activity", "",
+              "Axis of e_i vs x (second harmonic, degrees mod 180) and angle from e_i to the "
+              "non-affine velocity v_i (first harmonic, degrees), block errors; amplitude / "
+              "noise floor (the amplitude an isotropic sample as noisy as this one exceeds "
+              "with probability 5 %).", "",
+              "| A | I | axis e-x [deg] | amplitude / floor | angle e-v [deg] | "
+              "amplitude / floor |", "|---|---|---|---|---|---|"]
+    for e in p["per_activity"]:
+        q = e["quasi_static"]
+        cells = []
+        for angle, amp in (("axis_ex", "amp_ex"), ("angle_ev", "amp_ev")):
+            est = q[angle]
+            cells.append(_md(est) if est["value"] is not None else
+                         ("undetermined" if est["reason"].startswith("undetermined") else "n/a"))
+            a, f = q[amp]["value"], q[amp + "_floor"]["value"]
+            cells.append("n/a" if a is None or f is None else f"{a:.3g} / {f:.3g}")
+        lines.append(f"| {e['activity']:.4g} | {q['inertial_number']:.3g} | " + " | ".join(cells)
+                     + " |")
+    lines += ["", "## Figures", ""]
     for name, caption in figures:
         lines += [f"![{caption}]({name})", "", f"*{caption}*", ""]
     lines += [("All numbers: `fit_parameters.csv`, `fit_parameters.json` "

@@ -1,0 +1,116 @@
+"""From the engine's raw per-step means to the measured quantities (SPEC 6).  No Taichi here.
+
+The engine accumulates, every step, the instantaneous numbers named in :data:`INSTANT`
+(one column each); a sample is the mean of those over the steps since the last sample.
+:func:`from_means` turns such a mean into ``mu, phi, Z, zeta, delta_Z, delta_sigma, ...``
+(the one copy of each formula: the simulation, the live demo and the tests use it), and
+:func:`orientation_sample` / :func:`orientation_summary` read the orientation histograms.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from . import stats
+
+# Instantaneous per-system observables the engine computes every step (engine phase 7).
+INSTANT = (
+    "sigma_xx",
+    "sigma_xy",
+    "sigma_yx",
+    "sigma_yy",
+    "kinetic_xx",
+    "kinetic_xy",
+    "kinetic_yy",
+    "coordination",
+    "sliding_per_grain",
+    "velocity_cm_x",
+    "velocity_cm_y",
+    "kinetic_energy",
+    "rotational_energy",
+    "area_fraction",
+    "box_lx",
+    "box_ly",
+)
+
+# orientation statistics: (key, histogram, harmonic order) -- e vs x is axial, e vs v polar
+ORIENTATION = (("axis_ex", "x", 2), ("angle_ev", "v", 1))
+
+
+def from_means(mean, pressure: float) -> dict:
+    """Measured quantities from one row of means over :data:`INSTANT` (SPEC 6).
+
+    ``mu = tau/P`` with the shear stress ``tau = -sigma_xy`` (positive when the packing
+    resists the shear, see docs/model.md), ``mu_kinetic`` the same with the kinetic stress
+    added, ``zeta`` = sliding contacts / contacts, ``delta_Z = 3 + zeta - Z``,
+    ``delta_sigma = sigma_xx / P - 1``.
+    """
+    v = dict(zip(INSTANT, (float(x) for x in np.asarray(mean, dtype=float))))
+    z = v["coordination"]
+    zeta = v["sliding_per_grain"] / z if z > 0 else 0.0
+    return dict(
+        mu=-v["sigma_xy"] / pressure,
+        mu_kinetic=-(v["sigma_xy"] + v["kinetic_xy"]) / pressure,
+        phi=v["area_fraction"],
+        sigma_xx=v["sigma_xx"], sigma_xy=v["sigma_xy"], sigma_yx=v["sigma_yx"],
+        sigma_yy=v["sigma_yy"], kinetic_xx=v["kinetic_xx"], kinetic_xy=v["kinetic_xy"],
+        kinetic_yy=v["kinetic_yy"], coordination=z, sliding_fraction=zeta,
+        delta_z=3.0 + zeta - z, delta_sigma=v["sigma_xx"] / pressure - 1.0,
+        kinetic_energy=v["kinetic_energy"], rotational_energy=v["rotational_energy"],
+        box_lx=v["box_lx"], box_ly=v["box_ly"],
+    )
+
+
+def angle_centres(bins: int):
+    """Bin centres [rad] of the orientation histograms: e vs x in [0, 2 pi), the angle from e
+    to v in [-pi, pi)."""
+    centres_x = (np.arange(bins) + 0.5) * 2 * np.pi / bins
+    return {"x": centres_x, "v": centres_x - np.pi}
+
+
+def orientation_sample(hist_x, hist_v) -> dict:
+    """The orientation numbers of one sample: e-x axis [deg] and the e-v angle [deg] with
+    their amplitudes (undetermined or not: one snapshot's noise floor is
+    :func:`stats.single_sample_floor`)."""
+    centres = angle_centres(np.shape(hist_x)[-1])
+    axis, amp_x = stats.second_harmonic(hist_x, centres["x"])
+    angle, amp_v = stats.first_harmonic(hist_v, centres["v"])
+    return dict(axis_ex=float(np.degrees(axis)), amp_ex=float(amp_x),
+                angle_ev=float(np.degrees(angle)), amp_ev=float(amp_v))
+
+
+def orientation_summary(hists_x, hists_v, grains: int, blocks: int) -> dict:
+    """Steady-state orientation statistics from the kept samples' histograms (SPEC 6):
+    for ``axis_ex`` (e vs x, axial, degrees in (-90, 90]) and ``angle_ev`` (e vs v, polar,
+    degrees in (-180, 180]) the keys ``KEY, KEY_err, KEY_raw, amp_ex | amp_ev,
+    amp_.._floor, KEY_note`` (see :func:`stats.orientation`)."""
+    out = {}
+    bins = np.shape(hists_x)[-1]
+    centres = angle_centres(bins)
+    hists = {"x": hists_x, "v": hists_v}
+    for key, which, order in ORIENTATION:
+        r = stats.orientation(np.reshape(hists[which], (-1, bins)), centres[which], order,
+                              grains, blocks)
+        amp = key.replace("axis_", "amp_").replace("angle_", "amp_")
+        out.update({key: r["angle"], f"{key}_err": r["error"], f"{key}_raw": r["raw"],
+                    amp: r["amplitude"], f"{amp}_floor": r["floor"], f"{key}_note": r["note"]})
+    return out
+
+
+def orientation_text(summary: dict) -> list[str]:
+    """Lines for a run's closing summary: each angle with error, amplitude and floor, or
+    why it is undetermined."""
+    lines = []
+    for key, label, what in (("axis_ex", "axis e-x  ", "axial, mod 180"),
+                             ("angle_ev", "angle e-v ", "polar")):
+        amp = key.replace("axis_", "amp_").replace("angle_", "amp_")
+        a, e = summary.get(key, np.nan), summary.get(f"{key}_err", np.nan)
+        tail = (f"amplitude {summary.get(amp, np.nan):.3g}, noise floor "
+                f"{summary.get(amp + '_floor', np.nan):.3g}")
+        note = summary.get(f"{key}_note") or ""
+        note = note.decode() if isinstance(note, bytes) else str(note)
+        if np.isfinite(a):
+            lines.append(f"  {label}  = {a:.1f} ± {e:.1f} deg ({what}; {tail})")
+        else:
+            lines.append(f"  {label}  = {note or 'undetermined'} ({what})")
+    return lines
