@@ -8,7 +8,12 @@ died.  :meth:`close` stops what has not started yet.
 
 - :class:`LocalExecutor`: a fresh *spawn*-ed process per task (Taichi state does
   not survive ``fork``; every task initialises Taichi itself), with a pipe back;
-  a killed worker fails only its own task.
+  a killed worker fails only its own task.  A worker ends with the process that
+  started it, whatever kills that one: on Linux the kernel sends it SIGTERM when
+  its parent dies (``prctl(PR_SET_PDEATHSIG)``), and everywhere a watchdog thread
+  sees the parent pid change (SIGTERM then); SIGTERM lets a running Simulation
+  checkpoint at its next sample step, and ``ORPHAN_GRACE_S`` later the worker
+  exits regardless.
 - :class:`SlurmExecutor`: a submitit job array (``map_array``); submitit is the
   optional extra ``activegran[slurm]`` and is imported only here, lazily.
 
@@ -17,12 +22,15 @@ No Taichi here.
 
 from __future__ import annotations
 
+import ctypes
 import logging
 import multiprocessing
 import os
 import shutil
 import signal
 import subprocess
+import sys
+import threading
 import time
 from dataclasses import dataclass
 from multiprocessing import connection as mp_connection
@@ -45,14 +53,66 @@ def cpu_count() -> int:
         return os.cpu_count() or 1
 
 
-def _child(conn, fn, args):
-    """In the worker: run the task, send ("ok", result) or ("error", one line) back."""
+ORPHAN_GRACE_S = 5.0   # a worker whose parent died exits at most this long after SIGTERM
+ORPHAN_EXIT = 75       # its exit status then
+_WATCH_S = 0.5         # how often the watchdog looks at the parent pid
+PR_SET_PDEATHSIG = 1   # <linux/prctl.h>
+
+
+def _parent_death_signal() -> bool:
+    """Linux: have the kernel send this process SIGTERM when its parent dies; False elsewhere.
+
+    (The "parent" is the thread that started this process: the executor's, which
+    lives until its workers are done.)
+    """
+    if not sys.platform.startswith("linux"):
+        return False
+    try:
+        libc = ctypes.CDLL(None, use_errno=True)
+        return libc.prctl(PR_SET_PDEATHSIG, int(signal.SIGTERM), 0, 0, 0) == 0
+    except (OSError, AttributeError):  # pragma: no cover - a libc without prctl
+        return False
+
+
+def _watch_parent(parent_pid: int):
+    """End this worker when the process ``parent_pid`` is no longer its parent.
+
+    The kernel's parent-death signal (Linux) or, failing that, the watchdog sends
+    SIGTERM (a running Simulation checkpoints and stops); the watchdog makes the
+    process exit ``ORPHAN_GRACE_S`` later if it is still there.
+    """
+    signalled = _parent_death_signal()
+    if os.getppid() != parent_pid:   # the parent died before the signal was armed
+        os._exit(ORPHAN_EXIT)
+
+    def watch():
+        while os.getppid() == parent_pid:
+            time.sleep(_WATCH_S)
+        if not signalled:
+            os.kill(os.getpid(), signal.SIGTERM)
+        time.sleep(ORPHAN_GRACE_S)
+        os._exit(ORPHAN_EXIT)
+
+    threading.Thread(target=watch, name="parent-watchdog", daemon=True).start()
+
+
+def _child(conn, fn, args, parent_pid=None):
+    """In the worker: run the task, send ("ok", result) or ("error", one line) back.
+
+    ``parent_pid``: the executor's process; the worker ends when that one does.
+    """
+    if parent_pid is not None:
+        _watch_parent(parent_pid)
     try:
         message = ("ok", fn(*args))
     except BaseException as exc:  # noqa: BLE001 - everything goes back as one line
         message = ("error", one_line(exc))
     try:
         conn.send(message)
+    except OSError:
+        if parent_pid is None or os.getppid() == parent_pid:
+            raise
+        # nobody to report to: the parent is gone (its files say where the task got to)
     finally:
         conn.close()
 
@@ -73,7 +133,7 @@ class LocalExecutor:
 
     Each task runs in its own *spawn*-ed process with a pipe back: a worker that is
     killed or crashes fails its own task only (reported with the signal), the
-    other tasks go on.
+    other tasks go on.  The workers end when this process does (module docstring).
     """
 
     name = "local"
@@ -91,7 +151,8 @@ class LocalExecutor:
                 while queue and len(running) < self.workers:
                     k, args = queue.pop()
                     recv, send = ctx.Pipe(duplex=False)
-                    proc = ctx.Process(target=_child, args=(send, fn, args), name=f"task-{k}")
+                    proc = ctx.Process(target=_child, args=(send, fn, args, os.getpid()),
+                                       name=f"task-{k}")
                     proc.start()
                     send.close()
                     running[k] = (proc, recv)
