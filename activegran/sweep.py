@@ -54,7 +54,19 @@ says and a summary with every index column finite.  Anything else found under
 that name (truncated, garbage, killed mid-write) is reported by name, moved aside
 to ``<id>.h5.corrupt-<n>`` and redone; a run that fails is kept as
 ``<id>.h5.failed-<n>``.  Re-running the command resumes: finished points are
-never redone.  ``DIR/.sweep.lock`` keeps two sweeps out of one directory.
+never redone.
+
+One sweep at a time: ``DIR/.sweep.lock`` is held (an exclusive ``flock``) by the
+sweep process (with Slurm, the submitting one) and says who holds it
+(``pid=<pid> host=<host> since=<UTC time>``); a second sweep on ``DIR`` stops with
+one line naming the holder.  The flock goes with its process however it ends, so a
+lock file found free but not empty is a killed sweep's: taken over, with a note.
+Every running group holds ``points/group-<hash>.lock`` the same way (its pid, host
+and points): a point that a live process's group holds (the worker of a killed
+sweep that has not ended yet, a Slurm task of one) is reported "in use", is not
+run, and its files are left alone (no ``.failed-<n>`` copy); so is one whose run
+file another process has open for writing (HDF5 cannot lock it).  Local workers
+end with the sweep process (see :mod:`activegran.executors`).
 
 Batching (the default): points that agree on ``config.SHARED_KEYS`` /
 ``SHARED_SECTIONS`` and have the same number of shear steps (same ``I`` and
@@ -72,12 +84,14 @@ import argparse
 import contextlib
 import csv
 import dataclasses
+import errno
 import hashlib
 import io as _stdio
 import itertools
 import json
 import math
 import os
+import socket
 import sys
 import time
 import tomllib
@@ -426,16 +440,48 @@ def run_group(points_dir: str, specs: list[tuple[str, str]], threads: int = 0) -
 
     Runs in its own process (spawned locally, or a Slurm task) and starts Taichi there.
     Each file is written as ``<id>.h5.part`` and renamed to ``<id>.h5`` once checked.
+    The group holds ``group-<hash>.lock`` (a flock naming its process and points) while
+    it runs; a point that another live process's group holds is not touched and comes
+    back ``in_use`` (as does one whose file another process has open for writing).
     The group checkpoints itself (``group-<hash>.ckpt``, every ``CHECKPOINT_EVERY`` s):
     a group killed and started again with the same points continues where it was.
     A point that fails numerically is stopped and reported while the others go on;
     if the whole batch fails otherwise, its points are retried one by one so that one
-    bad point does not sink the others.  Returns ``[{"id", "ok", "message", "seconds"}]``.
+    bad point does not sink the others.
+    Returns ``[{"id", "ok", "message", "seconds"}, ...]`` (``"in_use": True`` for those).
     """
-    from .simulation import Simulation, SimulationError
-
     folder = Path(points_dir)
     folder.mkdir(parents=True, exist_ok=True)
+    ids = [pid for pid, _ in specs]
+    path = group_lock(folder, ids)
+    fd = _take(path, f"{_holder_line()} points={','.join(ids)}\n", CLAIM_WAIT_S)
+    if fd is None:   # the very same group is running elsewhere
+        try:
+            holder = _parse_holder(path.read_text(errors="replace"))
+        except OSError:
+            holder = {}
+        return [_in_use(pid, holder) for pid in ids]
+    try:
+        # after taking ours (so that of two groups claiming a point, one sees the other)
+        busy = {pid: h for pid, h in points_in_use(folder, skip={path}).items() if pid in ids}
+        if not busy:
+            return _run_held(folder, specs, threads)
+    finally:
+        _drop(path, fd)
+    free = [spec for spec in specs if spec[0] not in busy]
+    return ([_in_use(pid, busy[pid]) for pid in ids if pid in busy]
+            + (run_group(points_dir, free, threads) if free else []))
+
+
+def _locked_by_other(exc: BaseException) -> bool:
+    """HDF5 could not lock a file: another process has it open for writing."""
+    return "unable to lock file" in str(exc).lower()
+
+
+def _run_held(folder: Path, specs: list[tuple[str, str]], threads: int) -> list[dict]:
+    """:func:`run_group`'s work, its group lock held."""
+    from .simulation import Simulation, SimulationError
+
     finals = [folder / f"{pid}.h5" for pid, _ in specs]
     parts = [f.with_name(f.name + ".part") for f in finals]
     ckpt = group_checkpoint(folder, [pid for pid, _ in specs])
@@ -448,7 +494,9 @@ def run_group(points_dir: str, specs: list[tuple[str, str]], threads: int = 0) -
                     sim = Simulation.from_checkpoint(ckpt, threads=threads or None)
                     if [c.to_toml() for c in sim.configs] != [text for _, text in specs]:
                         sim = None
-                except ValueError:
+                except ValueError as exc:
+                    if _locked_by_other(exc):
+                        raise
                     sim = None
             if sim is None:
                 ckpt.unlink(missing_ok=True)
@@ -459,9 +507,13 @@ def run_group(points_dir: str, specs: list[tuple[str, str]], threads: int = 0) -
     except SimulationError:
         summaries = [None] * len(specs)      # every point failed: each says why below
     except Exception as exc:  # noqa: BLE001 - reported per point, never raised to the pool
+        if _locked_by_other(exc):   # not ours to move or remove: the points are in use
+            why = f"in use: another process has its run file open for writing ({one_line(exc)})"
+            return [dict(id=pid, ok=False, in_use=True, seconds=0.0, message=why)
+                    for pid, _ in specs]
         ckpt.unlink(missing_ok=True)
         if len(specs) > 1:
-            return [r for spec in specs for r in run_group(points_dir, [spec], threads)]
+            return [r for spec in specs for r in _run_held(folder, [spec], threads)]
         for part, final in zip(parts, finals):
             if part.exists():
                 _set_aside(part, "failed", final.name)
@@ -539,7 +591,9 @@ class SweepReport:
     already_done: int = 0
     completed: list[str] = field(default_factory=list)
     failed: dict[str, str] = field(default_factory=dict)
+    in_use: dict[str, str] = field(default_factory=dict)   # another process is running them
     set_aside: list[str] = field(default_factory=list)
+    notes: list[str] = field(default_factory=list)         # e.g. a stale lock taken over
     seconds: float = 0.0
 
     @property
@@ -555,6 +609,9 @@ class SweepReport:
              f"({len(self.completed)} new, {self.already_done} already there")
         if self.failed:
             s += f", {len(self.failed)} failed"
+        if self.in_use:
+            s += (f", {len(self.in_use)} in use by another process (not run here: run again "
+                  "once it has ended)")
         if self.set_aside:
             s += f", {len(self.set_aside)} damaged file(s) set aside and redone"
         return s + f") in {self.seconds:.1f} s; index {self.directory / 'index.csv'}"
@@ -580,24 +637,166 @@ def _terminate_as_interrupt():
         signal.signal(signal.SIGTERM, previous)
 
 
+# --------------------------------------------------------------------------- locks
+LOCK_NAME = ".sweep.lock"
+CLAIM_WAIT_S = 2.0   # a group lock is retried this long (another process may be probing it)
+
+
+def _holder_line() -> str:
+    """Who holds a lock: ``pid=<pid> host=<host> since=<UTC time>``."""
+    since = time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())
+    return f"pid={os.getpid()} host={socket.gethostname()} since={since}"
+
+
+def _parse_holder(text: str) -> dict:
+    holder = {}
+    for token in text.split():
+        key, sep, value = token.partition("=")
+        if sep:
+            holder[key] = value
+        elif token.isdigit() and "pid" not in holder:   # an older lock file: its pid alone
+            holder["pid"] = token
+    return holder
+
+
+def _describe(holder: dict) -> str:
+    if not holder.get("pid"):
+        return "a process that has not written its pid yet"
+    text = f"pid {holder['pid']}"
+    if holder.get("host"):
+        text += f" on {holder['host']}"
+    if holder.get("since"):
+        text += f" since {holder['since']}"
+    return text
+
+
+def _busy(exc: OSError) -> bool:
+    return exc.errno in (errno.EWOULDBLOCK, errno.EAGAIN, errno.EACCES)
+
+
+def _read_fd(fd: int) -> str:
+    return os.pread(fd, max(os.fstat(fd).st_size, 1), 0).decode(errors="replace")
+
+
 @contextlib.contextmanager
 def _lock(directory: Path):
+    """Hold ``DIR/.sweep.lock`` (an exclusive flock) for one sweep; yields a note or None.
+
+    The file says who holds it (``pid=... host=... since=...``) and is emptied when
+    the sweep ends; the flock goes with the holder's process however it ends, so a
+    lock found free but not empty is a killed sweep's: taken over, with a note.
+    """
     import fcntl
 
-    path = directory / ".sweep.lock"
-    fh = open(path, "a+")
+    path = directory / LOCK_NAME
+    try:
+        fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o644)
+    except OSError as exc:
+        raise SweepError(f"cannot open the sweep lock {path}: {exc.strerror}") from None
+    held = False
     try:
         try:
-            fcntl.flock(fh, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except OSError:
-            raise SweepError(f"another sweep is running in {directory} (lock {path})") from None
-        fh.seek(0)
-        fh.truncate()
-        fh.write(f"{os.getpid()}\n")
-        fh.flush()
-        yield
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError as exc:
+            if not _busy(exc):
+                raise SweepError(f"cannot lock {path}: {exc.strerror} (a file system without "
+                                 "flock?): put the sweep directory on one that has it") from None
+            holder = _describe(_parse_holder(_read_fd(fd)))
+            raise SweepError(f"{directory} is held by another sweep ({holder}; lock {path}): "
+                             "wait for it to end, or stop it") from None
+        held = True
+        previous = _read_fd(fd).strip()
+        note = None
+        if previous:
+            note = (f"note: took over {path} from a sweep that is gone "
+                    f"({_describe(_parse_holder(previous))})")
+        os.ftruncate(fd, 0)
+        os.pwrite(fd, f"{_holder_line()}\n".encode(), 0)
+        yield note
     finally:
-        fh.close()
+        if held:
+            with contextlib.suppress(OSError):
+                os.ftruncate(fd, 0)
+        os.close(fd)
+
+
+def group_lock(points_dir, point_ids) -> Path:
+    """The lock file of the group made of exactly these points (held while it runs)."""
+    return group_checkpoint(points_dir, point_ids).with_suffix(".lock")
+
+
+def _take(path: Path, content: str, wait: float) -> int | None:
+    """An exclusive flock on ``path`` (created if need be) that now holds ``content``:
+    its fd, or None when another process holds it still after ``wait`` seconds."""
+    import fcntl
+
+    deadline = time.monotonic() + wait
+    while True:
+        fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o644)
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError as exc:
+            os.close(fd)
+            if not _busy(exc):
+                raise
+            if time.monotonic() >= deadline:
+                return None
+            time.sleep(0.05)
+            continue
+        try:
+            same = os.stat(path).st_ino == os.fstat(fd).st_ino
+        except FileNotFoundError:
+            same = False
+        if not same:   # removed (as stale) between our open and our flock: again
+            os.close(fd)
+            continue
+        os.ftruncate(fd, 0)
+        os.pwrite(fd, content.encode(), 0)
+        return fd
+
+
+def _drop(path: Path, fd: int):
+    """Remove a lock file we hold, then let it go (whoever opened it meanwhile sees it gone)."""
+    try:
+        path.unlink(missing_ok=True)
+    finally:
+        os.close(fd)
+
+
+def held_groups(points_dir, skip=()) -> dict[Path, dict]:
+    """The group locks in ``points_dir`` that a live process holds: ``{path: holder}``,
+    holder being ``{"pid", "host", "since", "points"}`` (points: a comma-separated list)."""
+    import fcntl
+
+    held = {}
+    for path in sorted(Path(points_dir).glob("group-*.lock")):
+        if path in skip:
+            continue
+        try:
+            fd = os.open(path, os.O_RDONLY)
+        except FileNotFoundError:
+            continue
+        try:
+            try:
+                fcntl.flock(fd, fcntl.LOCK_SH | fcntl.LOCK_NB)
+            except OSError as exc:
+                if not _busy(exc):
+                    raise
+                held[path] = _parse_holder(_read_fd(fd))
+        finally:
+            os.close(fd)   # and with it our shared lock, if we got one
+    return held
+
+
+def points_in_use(points_dir, skip=()) -> dict[str, dict]:
+    """``{point_id: holder}`` of the points that another process's group is running."""
+    return {pid: holder for holder in held_groups(points_dir, skip).values()
+            for pid in holder.get("points", "").split(",") if pid}
+
+
+def _in_use(pid: str, holder: dict) -> dict:
+    return dict(id=pid, ok=False, in_use=True, seconds=0.0,
+                message=f"in use: another process is writing it ({_describe(holder)})")
 
 
 def _summary_text(s: dict) -> str:
@@ -640,13 +839,23 @@ def run(sweep: Sweep, directory, *, options: SweepOptions | None = None, progres
     t0 = time.perf_counter()
     report = SweepReport(directory, len(sweep.points))
     out = _Output(log)
-    with _lock(directory):
+    with _lock(directory) as note:
+        if note:
+            report.notes.append(note)
+            out.say(note)
+        held = held_groups(points_dir)   # groups of a killed sweep's workers, still running
+        busy = {pid: h for h in held.values() for pid in h.get("points", "").split(",") if pid}
         rows: dict[str, dict] = {}
         todo: list[Point] = []
         for p in sweep.points:
             final = points_dir / p.file_name
             if not final.exists():
-                todo.append(p)
+                if p.id in busy:
+                    r = _in_use(p.id, busy[p.id])
+                    report.in_use[p.id] = r["message"]
+                    out.say(f"IN USE {p.id}: {r['message']}; not run here")
+                else:
+                    todo.append(p)
                 continue
             summary, why = inspect_run_file(final, p.toml)
             if why is None:
@@ -661,7 +870,8 @@ def run(sweep: Sweep, directory, *, options: SweepOptions | None = None, progres
         write_index(index, list(rows.values()))
         if todo:
             with _terminate_as_interrupt():
-                _run_points(todo, points_dir, opts, rows, report, index, progress, out)
+                _run_points(todo, points_dir, opts, rows, report, index, progress, out,
+                            held)
     report.seconds = time.perf_counter() - t0
     return report
 
@@ -682,20 +892,30 @@ class _Output:
             print(msg, file=sys.stderr, flush=True)
 
 
-def _clear_stale(points_dir: Path, groups):
+def _clear_stale(points_dir: Path, groups, held=None):
     """A killed sweep's leftovers: partial files and checkpoints of groups planned again
     with the same points are kept (the group continues from its checkpoint), the rest
-    removed (their points are redone)."""
+    removed (their points are redone).  The files of groups another process holds
+    (``held``: :func:`held_groups`) are left alone; free group locks are removed."""
     keep = set()
     for g in groups:
         ckpt = group_checkpoint(points_dir, [p.id for p in g])
         if ckpt.exists():
             keep.add(ckpt.name)
             keep.update(f"{p.file_name}.part" for p in g)
+    for lock, holder in (held or {}).items():
+        keep.update({lock.name, lock.with_suffix(".ckpt").name})
+        keep.update(f"{pid}.h5{ext}" for pid in holder.get("points", "").split(",") if pid
+                    for ext in (".part", ".part.new"))
     for stale in sorted([*points_dir.glob("*.h5.part"), *points_dir.glob("group-*.ckpt"),
                          *points_dir.glob("*.tmp"), *points_dir.glob("*.new")]):
         if stale.name not in keep:
             stale.unlink(missing_ok=True)
+    for lock in sorted(points_dir.glob("group-*.lock")):
+        if lock.name not in keep:
+            fd = _take(lock, "", 0.0)    # free: its holder is gone (held now: not stale)
+            if fd is not None:
+                _drop(lock, fd)
 
 
 def _make_executor(opts: SweepOptions, directory: Path, workers: int):
@@ -704,7 +924,8 @@ def _make_executor(opts: SweepOptions, directory: Path, workers: int):
     return LocalExecutor(workers)
 
 
-def _run_points(todo, points_dir, opts, rows, report, index, progress, out: _Output):
+def _run_points(todo, points_dir, opts, rows, report, index, progress, out: _Output,
+                held=None):
     directory = points_dir.parent
     if opts.executor == "slurm":
         workers = max(1, opts.slurm.array_parallelism)
@@ -714,7 +935,7 @@ def _run_points(todo, points_dir, opts, rows, report, index, progress, out: _Out
         workers = opts.workers or cores
         threads = opts.threads or max(1, cores // workers)
     groups = plan_groups(todo, opts.batch, workers)
-    _clear_stale(points_dir, groups)
+    _clear_stale(points_dir, groups, held)
     by_id = {p.id: p for p in todo}
     tasks = [(str(points_dir), [(p.id, p.toml) for p in g], threads) for g in groups]
     executor = _make_executor(opts, directory, workers)
@@ -727,7 +948,7 @@ def _run_points(todo, points_dir, opts, rows, report, index, progress, out: _Out
 
     def postfix():
         if out.bar is not None:
-            out.bar.set_postfix(todo=left, failed=len(report.failed))
+            out.bar.set_postfix(todo=left, failed=len(report.failed), in_use=len(report.in_use))
 
     postfix()
     out.say(f"sweep {directory}: {len(todo)} point(s) to run in {len(groups)} group(s) "
@@ -750,6 +971,9 @@ def _run_points(todo, points_dir, opts, rows, report, index, progress, out: _Out
                     out.say(f"done   {p.id}  {_summary_text(summary)}  ({r['seconds']:.0f} s)")
                     if out.bar is not None:
                         out.bar.update(1)
+                elif r.get("in_use"):
+                    report.in_use[p.id] = r["message"]
+                    out.say(f"IN USE {p.id}: {r['message']}; not run here")
                 else:
                     report.failed[p.id] = r["message"]
                     out.say(f"FAILED {p.id}: {r['message']}")
@@ -803,6 +1027,7 @@ def add_sweep_parser(subparsers) -> argparse.ArgumentParser:
 
 def _dry_run(sweep: Sweep, directory: Path, opts: SweepOptions, rate: float) -> int:
     points_dir = directory / "points"
+    busy = points_in_use(points_dir) if points_dir.is_dir() else {}
     done = 0
     for p in sweep.points:
         final = points_dir / p.file_name
@@ -810,6 +1035,8 @@ def _dry_run(sweep: Sweep, directory: Path, opts: SweepOptions, rate: float) -> 
         if final.exists():
             _, why = inspect_run_file(final, p.toml)
             state = "done" if why is None else f"damaged ({why})"
+        elif p.id in busy:
+            state = f"in use ({_describe(busy[p.id])})"
         done += state == "done"
         cfg = p.config
         print(f"{p.id}  I={cfg.flow.inertial_number:g} A={cfg.flow.activity:g} "
@@ -859,8 +1086,12 @@ def sweep_main(args) -> int:
     if quiet:
         for name in report.set_aside:
             print(f"activegran: damaged point file {name} set aside and redone", file=sys.stderr)
+        for note in report.notes:
+            print(f"activegran: {note}", file=sys.stderr)
         for pid, msg in report.failed.items():
             print(f"activegran: point {pid} failed: {msg}", file=sys.stderr)
+        for pid, msg in report.in_use.items():
+            print(f"activegran: point {pid} not run: {msg}", file=sys.stderr)
     print(report.line())
     return 0 if report.ok else 1
 
