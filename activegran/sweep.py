@@ -66,7 +66,8 @@ and points): a point that a live process's group holds (the worker of a killed
 sweep that has not ended yet, a Slurm task of one) is reported "in use", is not
 run, and its files are left alone (no ``.failed-<n>`` copy); so is one whose run
 file another process has open for writing (HDF5 cannot lock it).  Local workers
-end with the sweep process (see :mod:`activegran.executors`).
+end with the sweep process (see :mod:`activegran.executors`) within seconds: a
+sweep first waits up to ``IN_USE_WAIT_S`` for groups held by processes of its host.
 
 Batching (the default): points that agree on ``config.SHARED_KEYS`` /
 ``SHARED_SECTIONS`` and have the same number of shear steps (same ``I`` and
@@ -640,6 +641,7 @@ def _terminate_as_interrupt():
 # --------------------------------------------------------------------------- locks
 LOCK_NAME = ".sweep.lock"
 CLAIM_WAIT_S = 2.0   # a group lock is retried this long (another process may be probing it)
+IN_USE_WAIT_S = 15.0  # a sweep waits this long for groups other processes here still run
 
 
 def _holder_line() -> str:
@@ -794,6 +796,25 @@ def points_in_use(points_dir, skip=()) -> dict[str, dict]:
             for pid in holder.get("points", "").split(",") if pid}
 
 
+def _held_after_wait(points_dir: Path, out) -> dict[Path, dict]:
+    """:func:`held_groups`, after waiting up to ``IN_USE_WAIT_S`` for those held by
+    processes of this host (the workers of a sweep killed just now end within seconds)."""
+    held = held_groups(points_dir)
+    here = socket.gethostname()
+    local = [h for h in held.values() if h.get("host") == here]
+    if local:
+        pids = ", ".join(sorted({h.get("pid", "?") for h in local}))
+        out.say(f"waiting up to {IN_USE_WAIT_S:.0f} s for {len(local)} group(s) that other "
+                f"processes of this host still run (pid {pids}; a killed sweep's workers end)")
+        deadline = time.monotonic() + IN_USE_WAIT_S
+        while time.monotonic() < deadline:
+            time.sleep(0.25)
+            held = held_groups(points_dir)
+            if not any(h.get("host") == here for h in held.values()):
+                break
+    return held
+
+
 def _in_use(pid: str, holder: dict) -> dict:
     return dict(id=pid, ok=False, in_use=True, seconds=0.0,
                 message=f"in use: another process is writing it ({_describe(holder)})")
@@ -843,7 +864,7 @@ def run(sweep: Sweep, directory, *, options: SweepOptions | None = None, progres
         if note:
             report.notes.append(note)
             out.say(note)
-        held = held_groups(points_dir)   # groups of a killed sweep's workers, still running
+        held = _held_after_wait(points_dir, out)   # a killed sweep's groups still running
         busy = {pid: h for h in held.values() for pid in h.get("points", "").split(",") if pid}
         rows: dict[str, dict] = {}
         todo: list[Point] = []

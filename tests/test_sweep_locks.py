@@ -339,6 +339,36 @@ def test_point_another_process_runs_is_in_use_not_failed(tmp_path, monkeypatch, 
     assert leftovers(d) == []   # the dead holder's lock, part and checkpoint cleared
 
 
+def test_sweep_waits_for_groups_still_ending_on_this_host(tmp_path, monkeypatch):
+    """Re-run at once: the killed sweep's workers (this host) end within seconds; wait."""
+    import threading
+
+    import activegran.simulation
+
+    monkeypatch.setattr(activegran.simulation, "Simulation", _CheckpointingSimulation)
+    monkeypatch.setattr(sweep, "_make_executor", lambda *a: _InProcessExecutor())
+    s = sweep.load(write_sweep(tmp_path, GOOD))
+    d = tmp_path / "run"
+    busy = s.points[0].id
+    path = sweep.group_lock(d / "points", [busy])
+    (d / "points").mkdir(parents=True)
+    here = socket.gethostname()
+    fd = sweep._take(path, f"pid=4242 host={here} since=x points={busy}\n", 0.0)
+    ends = threading.Timer(1.5, os.close, (fd,))   # the orphan ends 1.5 s from now
+    ends.start()
+    messages = []
+    try:
+        t0 = time.monotonic()
+        report = sweep.run(s, d, progress=False, log=messages.append)
+        waited = time.monotonic() - t0
+    finally:
+        ends.join()
+    assert report.ok and busy in report.completed and not report.in_use, messages
+    assert waited >= 1.5
+    said = [m for m in messages if m.startswith("waiting up to")]
+    assert len(said) == 1 and "pid 4242" in said[0]
+
+
 def test_worker_leaves_alone_a_point_another_group_holds(tmp_path, monkeypatch):
     import activegran.simulation
 
