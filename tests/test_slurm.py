@@ -5,6 +5,7 @@ slurmd on this machine; the fixture stops them again at the end (unless they wer
 already running before the test, which it then leaves alone).  Needs root, as CI has.
 """
 
+import os
 import shutil
 import subprocess
 import time
@@ -49,11 +50,19 @@ def test_slurm_executor_gives_the_local_index(slurm_cluster, tmp_path):
     opts = sweep.resolve_options(s.options, executor="slurm", cpus_per_task=1, time_min=10,
                                  array_parallelism=4, poll_s=0.5)
     t0 = time.perf_counter()
-    messages = []
-    on_slurm = sweep.run(s, tmp_path / "slurm", options=opts, progress=False,
-                         log=messages.append)
+    messages, locks = [], []
+
+    def log(msg):   # while the array runs, the directory lock is this (submitting) process's
+        messages.append(msg)
+        locks.append((tmp_path / "slurm" / ".sweep.lock").read_text())
+
+    on_slurm = sweep.run(s, tmp_path / "slurm", options=opts, progress=False, log=log)
     seconds = time.perf_counter() - t0
     assert on_slurm.ok and not on_slurm.failed, messages
+    assert locks and all(text.startswith(f"pid={os.getpid()} host=") for text in locks), locks
+    assert (tmp_path / "slurm" / ".sweep.lock").read_text() == ""
+    # each array task let its group lock go (no group-*.lock left behind)
+    assert not list((tmp_path / "slurm" / "points").glob("group-*.lock"))
     assert len(on_slurm.completed) == 4
     # every group went through sbatch: submitit's pickles and logs are in DIR/slurm
     logs = list((tmp_path / "slurm" / "slurm").glob("*_log.out"))
