@@ -1,14 +1,14 @@
-"""The slurm executor on a real one-node Slurm (issue 4): same index as the local executor.
+"""The slurm executor on a real one-node Slurm: the same index as the local executor.
 
-``scripts/slurm_local.sh start`` installs (apt-get) and starts munged, slurmctld and
-slurmd on this machine; the fixture stops them again at the end (unless they were
-already running before the test, which it then leaves alone).  Needs root, as CI has.
+Runs only when asked, with ``ACTIVEGRAN_TEST_SLURM=1`` and a Slurm already up (``sinfo``
+answers, the node idle); it never installs or starts anything.  ``.ci/run`` brings up a
+one-node Slurm with ``scripts/slurm_local.sh start`` (root, apt-get) and switches it on.
 """
 
+import os
 import shutil
 import subprocess
 import time
-from pathlib import Path
 
 import pytest
 
@@ -16,30 +16,23 @@ from activegran import sweep
 
 from .test_sweep import read_index, rows_by_id, write_sweep
 
-SCRIPT = Path(__file__).resolve().parent.parent / "scripts" / "slurm_local.sh"
-
-
-def _script(action: str, timeout: float = 600) -> subprocess.CompletedProcess:
-    return subprocess.run(["bash", str(SCRIPT), action], capture_output=True, text=True,
-                          timeout=timeout)
+ENV = "ACTIVEGRAN_TEST_SLURM"
 
 
 @pytest.fixture(scope="module")
 def slurm_cluster():
-    if shutil.which("apt-get") is None and shutil.which("slurmctld") is None:
-        pytest.skip("Slurm is not installed and there is no apt-get to install "
-                    "slurmctld slurmd slurm-client munge")
-    status = _script("status", timeout=60).stdout
-    already = "slurmctld running" in status and "slurmd running" in status
-    t0 = time.perf_counter()
-    started = _script("start")
-    assert started.returncode == 0, f"slurm_local.sh start failed: {started.stderr.strip()}"
-    info = subprocess.run(["sinfo", "-h", "-o", "%t"], capture_output=True, text=True)
-    assert info.stdout.split()[0] in ("idle", "mix", "alloc"), info.stdout
-    yield dict(start_s=time.perf_counter() - t0)
-    if not already:
-        stopped = _script("stop", timeout=120)
-        assert stopped.returncode == 0, stopped.stderr
+    if os.environ.get(ENV, "") != "1":
+        pytest.skip(f"Slurm test not asked for: set {ENV}=1 with a Slurm running "
+                    "(scripts/slurm_local.sh start)")
+    if shutil.which("sinfo") is None:
+        pytest.fail(f"{ENV}=1 but there is no sinfo: start a Slurm first "
+                    "(scripts/slurm_local.sh start)")
+    info = subprocess.run(["sinfo", "-h", "-o", "%t"], capture_output=True, text=True, timeout=60)
+    states = info.stdout.split()
+    assert states and states[0] in ("idle", "mix", "alloc"), (
+        f"{ENV}=1 but Slurm's node is not up (sinfo: {info.stdout.strip() or info.stderr.strip()}): "
+        "scripts/slurm_local.sh start")
+    return states[0]
 
 
 def test_slurm_executor_gives_the_local_index(slurm_cluster, tmp_path):
