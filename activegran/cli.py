@@ -36,7 +36,9 @@ def _parser() -> argparse.ArgumentParser:
     r.add_argument("-A", "--activity", type=float, help="activity A = F/(P d) >= 0")
     r.add_argument("-N", "--particles", type=int, help="number of disks")
     r.add_argument("--strain", type=float, help="total shear strain")
-    r.add_argument("--transient", type=float, help="strain discarded before averaging")
+    r.add_argument("--transient", type=float, metavar="STRAIN",
+                   help="strain discarded before averaging (default 5; when only --strain is "
+                        "given and it is not above 5: a quarter of it)")
     r.add_argument("--seed", type=int, help="seed of the initial state")
     r.add_argument("--arch", choices=("cpu", "cuda"), help="Taichi backend")
     r.add_argument("--set", action="append", default=[], metavar="SECTION.KEY=VALUE",
@@ -101,7 +103,7 @@ def _run(args) -> int:
         v = getattr(args, flag)
         if v is not None:
             overrides.append(f"{key}={v!r}" if isinstance(v, str) else f"{key}={v}")
-    cfg = cfgmod.load(args.config, overrides)
+    cfg, note = cfgmod.load_run(args.config, overrides)
     out = Path(args.output)
     if out.suffix.lower() not in (".h5", ".hdf5", ".h5md"):
         raise UsageError(f"output {out} should end in .h5 (an HDF5/H5MD run file)")
@@ -111,7 +113,7 @@ def _run(args) -> int:
     ckpt = default_path(out) if args.checkpoint_every >= 0 else None
     summary = sim.run(outputs=[str(out)], progress=not args.quiet, checkpoint=ckpt,
                       checkpoint_every=max(0.0, args.checkpoint_every))[0]
-    print(format_summary(summary, out, sim))
+    print(format_summary(summary, out, sim, note=note))
     return 0
 
 
@@ -145,8 +147,8 @@ def _resume(args) -> int:
     return 0
 
 
-def format_summary(s: dict, path, sim=None) -> str:
-    """The closing one-screen summary of a run."""
+def format_summary(s: dict, path, sim=None, note: str | None = None) -> str:
+    """The closing one-screen summary of a run (``note``: how the transient was chosen)."""
 
     def pm(key, fmt=".4f"):
         v, e = s[key], s.get(key + "_err", float("nan"))
@@ -157,6 +159,7 @@ def format_summary(s: dict, path, sim=None) -> str:
         f"  I = {s['inertial_number']:g}   A = {s['activity']:g}   "
         f"shear rate = {s['shear_rate']:.4g}/tau   dt = {s['time_step']:.3g} tau",
         f"  averaged over strain {s['strain_averaged']:.2f} ({s['samples']} samples)",
+        *([f"  note: {note}"] if note else []),
         f"  mu          = {pm('mu')}",
         f"  phi         = {pm('phi')}",
         f"  sigma_yy/P  = {pm('sigma_yy')}",

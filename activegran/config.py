@@ -339,6 +339,39 @@ def read_toml(path, what: str = "config file", error=ConfigError) -> dict:
         raise error(f"{what} {p} is not valid TOML: {message}") from None
 
 
+# A run whose strain is not above the default transient would average nothing: when the strain is
+# set but the transient is not, ``load_run`` discards this fraction of the strain instead.
+SHORT_RUN_TRANSIENT_FRACTION = 0.25
+
+
+def load_run(path: str | Path | None = None,
+             overrides: dict | list | None = None) -> tuple[Config, str | None]:
+    """:func:`load` for ``activegran run``: short runs just work.
+
+    When ``run.strain`` is set (file or overrides) but ``run.transient_strain`` is not, and the
+    strain is not above the default transient, the transient becomes
+    ``SHORT_RUN_TRANSIENT_FRACTION`` of the strain.  Returns the config and a one-line note
+    saying so (None when the transient was not touched).
+    """
+    data = read_toml(path) if path is not None else {}
+    if isinstance(overrides, (list, tuple)):
+        overrides = dict(parse_override(o) for o in overrides)
+    overrides = dict(overrides or {})
+    run = data.get("run") if isinstance(data, dict) and isinstance(data.get("run"), dict) else {}
+    strain = overrides.get("run.strain", run.get("strain"))
+    default = RunSection.transient_strain
+    note = None
+    if ("run.transient_strain" not in overrides and "transient_strain" not in run
+            and isinstance(strain, (int, float)) and not isinstance(strain, bool)
+            and 0 < strain <= default):
+        transient = SHORT_RUN_TRANSIENT_FRACTION * float(strain)
+        overrides["run.transient_strain"] = transient
+        note = (f"run.strain = {strain:g} is not above the default transient ({default:g}): the "
+                f"first {transient:g} (1/{1 / SHORT_RUN_TRANSIENT_FRACTION:g} of the strain) is "
+                f"discarded; --transient STRAIN chooses it")
+    return from_dict(data, overrides), note
+
+
 def load(path: str | Path | None = None, overrides: dict | list | None = None) -> Config:
     """Config from an optional TOML file, then overrides (dict or list of ``k=v`` strings)."""
     data = read_toml(path) if path is not None else {}
