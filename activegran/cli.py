@@ -1,4 +1,4 @@
-"""Command line: ``activegran run | bench | render | demo | sweep | analyze | info | config``.
+"""Command line: ``activegran run | bench | render | export | demo | sweep | analyze | info | config``.
 
 Every user error ends in one line on stderr and exit code 2.
 """
@@ -69,10 +69,12 @@ def _parser() -> argparse.ArgumentParser:
                         "list to time each (the --workers cases use the first)")
 
     from .demo import add_demo_parser
+    from .export import add_export_parser
     from .render.commands import add_render_parser
     from .sweep import add_analyze_parser, add_sweep_parser
 
     add_render_parser(sub)
+    add_export_parser(sub)
     add_demo_parser(sub)
     add_sweep_parser(sub)
     add_analyze_parser(sub)
@@ -219,7 +221,7 @@ def main(argv=None) -> int:
             from .sweep import analyze_main
 
             return analyze_main(args)
-        if getattr(args, "handler", None) is not None:  # render, demo
+        if getattr(args, "handler", None) is not None:  # render, export, demo
             return args.handler(args)
     except (ConfigError, UsageError, RunFileError, BackendError, SimulationError,
             ValueError, OSError) as exc:
