@@ -30,7 +30,7 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--version", action="version", version=f"activegran {__version__}")
     sub = p.add_subparsers(dest="command", required=True)
 
-    r = sub.add_parser("run", help="simulate one system (SPEC sections 2-6) and write a run file")
+    r = sub.add_parser("run", help="simulate one system (docs/model.md sections 2-6) and write a run file")
     r.add_argument("config", nargs="?", help="TOML config file (defaults when omitted)")
     r.add_argument("-I", "--inertial-number", type=float, help="inertial number I (0, 1]")
     r.add_argument("-A", "--activity", type=float, help="activity A = F/(P d) >= 0")

@@ -1,6 +1,6 @@
 """The one way parameters flow in: a frozen, validated config (STYLE).
 
-Sections mirror SPEC.md; every value is in the units of SPEC section 1
+Sections mirror docs/model.md; every value is in the units of its section 1
 (``d = rho = P = 1`` by default).  Load with :func:`load` (TOML file and/or
 ``section.key=value`` overrides); every problem raises :class:`ConfigError`
 with a one-line message naming the key and what is allowed.  No Taichi here.
@@ -44,7 +44,7 @@ def _p(default, lo=None, hi=None, lo_open=False, hi_open=False, choices=None, do
 
 @dataclass(frozen=True)
 class SystemSection:
-    """The grains (SPEC section 2)."""
+    """The grains (docs/model.md section 2)."""
 
     particles: int = _p(1000, lo=2, hi=50_000_000, doc="number of disks N")
     diameter_min: float = _p(0.8, lo=0.0, lo_open=True, hi=10.0, doc="smallest diameter [d]")
@@ -55,7 +55,7 @@ class SystemSection:
 
 @dataclass(frozen=True)
 class FlowSection:
-    """Imposed shear and activity (SPEC sections 1, 4b)."""
+    """Imposed shear and activity (docs/model.md sections 1, 4b)."""
 
     inertial_number: float = _p(0.1, lo=0.0, hi=1.0, lo_open=True, doc="I = gamma_dot d sqrt(rho/P)")
     activity: float = _p(0.0, lo=0.0, hi=10.0, doc="A = F/(P d)")
@@ -66,7 +66,7 @@ class FlowSection:
 
 @dataclass(frozen=True)
 class ContactSection:
-    """Linear spring-dashpot + tangential spring + Coulomb (SPEC section 3)."""
+    """Linear spring-dashpot + tangential spring + Coulomb (docs/model.md section 3)."""
 
     stiffness: float = _p(1.0e4, lo=0.0, lo_open=True, doc="k_n [P]")
     restitution: float = _p(0.1, lo=0.0, hi=1.0, lo_open=True, doc="normal restitution e")
@@ -87,7 +87,7 @@ class ContactSection:
 
 @dataclass(frozen=True)
 class BarostatSection:
-    """Pressure control on L_y (SPEC section 4): dL_y/dt = L_y (s_yy - P)/(K T_b)."""
+    """Pressure control on L_y (docs/model.md section 4): dL_y/dt = L_y (s_yy - P)/(K T_b)."""
 
     enabled: bool = _p(True)
     modulus: float = _p(10.0, lo=0.0, lo_open=True, doc="K [P], effective modulus")
@@ -97,7 +97,7 @@ class BarostatSection:
 
 @dataclass(frozen=True)
 class LocostatSection:
-    """Centre-of-mass control (SPEC section 4)."""
+    """Centre-of-mass control (docs/model.md section 4)."""
 
     enabled: bool = _p(True)
     reading: str = _p("time", choices=("time", "rate"), doc="constant read as a time or a rate")
@@ -106,7 +106,7 @@ class LocostatSection:
 
 @dataclass(frozen=True)
 class PreparationSection:
-    """Random gas compressed isotropically to P (SPEC section 4b)."""
+    """Random gas compressed isotropically to P (docs/model.md section 4b)."""
 
     area_fraction: float = _p(0.3, lo=0.05, hi=0.6, doc="initial area fraction")
     duration: float = _p(20.0, lo=0.0, doc="compression time [tau]")
@@ -116,7 +116,7 @@ class PreparationSection:
 
 @dataclass(frozen=True)
 class RunSection:
-    """Length, time step and output schedule (SPEC sections 5, 6)."""
+    """Length, time step and output schedule (docs/model.md sections 5, 6)."""
 
     strain: float = _p(20.0, lo=0.0, lo_open=True, hi=1e7, doc="total shear strain")
     transient_strain: float = _p(5.0, lo=0.0, doc="strain discarded before averaging")

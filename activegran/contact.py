@@ -1,6 +1,6 @@
 """The contact law: a stateless function of constants, per-contact inputs and history.
 
-SPEC section 3, after LAMMPS GRANULAR (``hooke`` normal, ``linear_history``
+docs/model.md section 3, after LAMMPS GRANULAR (``hooke`` normal, ``linear_history``
 tangential with the Coulomb rescale of the stored history inside the law).
 
 In 2-D the tangent "plane" of a contact is the line along
@@ -38,10 +38,10 @@ def evaluate(
     overlap: delta = (d_i + d_j)/2 - |r_ij| > 0
     normal_rate: (u_i - u_j) . n, n = r_ij/|r_ij| (negative when approaching)
     tangential_rate: relative tangential velocity at the contact point along t
-    f_n = k_n delta - gamma_n (u . n), clipped at 0            (SPEC 3, normal)
+    f_n = k_n delta - gamma_n (u . n), clipped at 0            (docs/model.md 3, normal)
     gamma_n = 2 b sqrt(k_n m_eff)                               (units.damping_ratio)
-    xi <- xi + v_t dt;  f_t = -k_t xi                           (SPEC 3, tangential)
-    |f_t| <= mu_p f_n, else xi rescaled to |f_t| = mu_p f_n     (SPEC 3, Coulomb)
+    xi <- xi + v_t dt;  f_t = -k_t xi                           (docs/model.md 3, tangential)
+    |f_t| <= mu_p f_n, else xi rescaled to |f_t| = mu_p f_n     (docs/model.md 3, Coulomb)
     """
     gamma_n = 2.0 * law.damping_ratio * ti.sqrt(law.normal_stiffness * reduced_mass)
     fn = ti.max(law.normal_stiffness * overlap - gamma_n * normal_rate, 0.0)

@@ -3,7 +3,7 @@
 No Taichi here (STYLE: io, render and analysis import without Taichi).
 Coordinates: the cell is centred on the origin, ``x in [-Lx/2, Lx/2)``,
 ``y in [-Ly/2, Ly/2)``; the periodic image above is shifted by ``+offset`` in
-``x`` (Lees-Edwards, SPEC section 4).
+``x`` (Lees-Edwards, docs/model.md section 4).
 """
 
 from __future__ import annotations
@@ -40,7 +40,7 @@ class Frame:
     """One system at one time.
 
     position (N, 2) [d], diameter (N,) [d], theta (N,) body angle [rad],
-    delta_z (N,) per-grain distance to isostaticity (SPEC section 6),
+    delta_z (N,) per-grain distance to isostaticity (docs/model.md section 6),
     velocity (N, 2) lab-frame [d/tau] (optional), time [tau], strain.
     """
 

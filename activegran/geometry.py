@@ -1,4 +1,4 @@
-"""Box geometry: minimum-image displacement and wrapping under Lees-Edwards (SPEC section 4).
+"""Box geometry: minimum-image displacement and wrapping under Lees-Edwards (docs/model.md section 4).
 
 One small module that everything asks for "displacement between two points"
 and "move a point" (STYLE, after jax-md ``space.py``).  The box is passed in as

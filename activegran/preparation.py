@@ -1,4 +1,4 @@
-"""Initial state: polydisperse disks placed at random without overlap (SPEC 2, 4b).
+"""Initial state: polydisperse disks placed at random without overlap (docs/model.md 2, 4b).
 
 Plain numpy.  Placement is random sequential addition in a square periodic cell
 at ``preparation.area_fraction``; above ``RSA_LIMIT`` grains (where a Python loop
@@ -25,7 +25,7 @@ BAND = 1.5   # height of the numbering bands [largest diameter]
 
 
 def draw_diameters(rng, n, d_min, d_max):
-    """Diameters uniform in [d_min, d_max] (SPEC 2)."""
+    """Diameters uniform in [d_min, d_max] (docs/model.md 2)."""
     return rng.uniform(d_min, d_max, size=n)
 
 
@@ -99,7 +99,7 @@ def initial_state(cfg, seed: int | None = None) -> dict:
         pos = _lattice(rng, diam, side, side)
     order = space_order(pos, side, BAND * s.diameter_max)
     pos, diam = pos[order], diam[order]
-    theta = rng.uniform(0.0, 2 * np.pi, size=s.particles)  # SPEC 2: uniform orientations
+    theta = rng.uniform(0.0, 2 * np.pi, size=s.particles)  # docs/model.md 2: uniform orientations
     mass = s.density * np.pi * diam**2 / 4                  # m_i = rho pi d_i^2 / 4
     return dict(
         x=pos,

@@ -1,4 +1,4 @@
-"""Dimensionless numbers and the derived constants of a run (SPEC sections 1, 3, 5).
+"""Dimensionless numbers and the derived constants of a run (docs/model.md sections 1, 3, 5).
 
 Mean diameter d = 1 is the length unit; ``rho`` and ``P`` come from the config.
 No Taichi here.
@@ -16,12 +16,12 @@ MEAN_DIAMETER = 1.0
 
 
 def shear_rate(inertial_number: float, pressure: float = 1.0, density: float = 1.0) -> float:
-    """gamma_dot = I sqrt(P/rho)/d  (SPEC section 1)."""
+    """gamma_dot = I sqrt(P/rho)/d  (docs/model.md section 1)."""
     return inertial_number * math.sqrt(pressure / density) / MEAN_DIAMETER
 
 
 def active_force(activity: float, pressure: float = 1.0) -> float:
-    """F = A P d  (SPEC section 1)."""
+    """F = A P d  (docs/model.md section 1)."""
     return activity * pressure * MEAN_DIAMETER
 
 
@@ -35,7 +35,7 @@ def fluidity(inertial_number, activity, mu):
     return np.sqrt(activity) * np.asarray(inertial_number) / np.asarray(mu)
 
 
-# --- normal damping from the restitution coefficient (SPEC section 3) -----------------
+# --- normal damping from the restitution coefficient (docs/model.md section 3) -----------------
 #
 # Per pair, x'' + 2 beta x' + w0^2 x = 0 during contact, w0^2 = k_n/m_eff and
 # gamma_n = 2 beta m_eff.  "standard": the contact lasts until x = 0 again and

@@ -1,4 +1,4 @@
-"""Frames per second of the snapshot renderer and cost of the kymograph line (SPEC section 8).
+"""Frames per second of the snapshot renderer and cost of the kymograph line (docs/model.md section 8).
 
     python scripts/bench_render.py [--grains 1000] [--width 1024] [--repeats 50] [--arrows]
 

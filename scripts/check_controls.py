@@ -1,4 +1,4 @@
-"""Barostat stability at the fast end and locostat independence (SPEC 4), one batched run.
+"""Barostat stability at the fast end and locostat independence (docs/model.md 4), one batched run.
 
     python scripts/check_controls.py [-N 400] [--strain 6]
 

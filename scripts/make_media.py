@@ -1,4 +1,4 @@
-"""Make the example pictures in media/ (SPEC section 8): below and above the rigidity transition.
+"""Make the example pictures in media/ (docs/model.md section 8): below and above the rigidity transition.
 
     python scripts/make_media.py [-o media] [-N 400] [-I 0.05] [--activities 0 0.6]
                                  [--strain 4] [--width 1024] [--video-width 720] [--video-quality 4]

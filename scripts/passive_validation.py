@@ -1,4 +1,4 @@
-"""Passive rheology mu(I), phi(I), Z(I) at A = 0 (issue 2 acceptance), one batched run.
+"""Passive rheology mu(I), phi(I), Z(I) at A = 0 (the passive validation), one batched run.
 
     python scripts/passive_validation.py -o OUT_DIR [--strain 20] [-N 1000]
 

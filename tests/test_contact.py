@@ -1,4 +1,4 @@
-"""Two-body checks of the contact law against theory (SPEC 3)."""
+"""Two-body checks of the contact law against theory (docs/model.md 3)."""
 
 import numpy as np
 import pytest

@@ -1,4 +1,4 @@
-"""Pictures (SPEC section 8): snapshot colours and periodic copies, kymograph lines, videos."""
+"""Pictures (docs/model.md section 8): snapshot colours and periodic copies, kymograph lines, videos."""
 
 import dataclasses
 import warnings
@@ -86,7 +86,7 @@ def test_disk_crossing_right_edge_appears_on_the_left(renderer):
 
 @pytest.mark.parametrize("offset", [3.0, 13.0, -7.0])
 def test_disk_crossing_sheared_top_edge_appears_at_bottom_shifted(renderer, offset):
-    # Image below a disk near the top: (x - offset, y - Ly), wrapped in x (SPEC section 4).
+    # Image below a disk near the top: (x - offset, y - Ly), wrapped in x (docs/model.md section 4).
     top = (1.0, LY / 2 - 0.2)
     bottom = (-4.0, -LY / 2 + 0.2)  # its image above is at x + offset = -1 (mod Lx)
     frame = make_frame([top, bottom], [2.0, -2.5], offset=offset)

@@ -1,4 +1,4 @@
-"""``activegran render`` (SPEC section 8): pictures and videos of a run file, one-line errors.
+"""``activegran render`` (docs/model.md section 8): pictures and videos of a run file, one-line errors.
 
 One tiny run (N = 40, strain 0.3: 4 frames, 15 kymograph lines) serves every test.
 """

@@ -1,4 +1,4 @@
-"""Offscreen pictures (SPEC section 8): snapshots, kymographs, videos.
+"""Offscreen pictures (docs/model.md section 8): snapshots, kymographs, videos.
 
 Works on plain-numpy :class:`activegran.frame.Frame` objects.  Importing this
 package needs neither Taichi nor matplotlib: Taichi is started (through

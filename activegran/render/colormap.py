@@ -1,6 +1,6 @@
-"""The delta_Z colour map (SPEC section 8): one 256-entry lookup table, sampled once.
+"""The delta_Z colour map (docs/model.md section 8): one 256-entry lookup table, sampled once.
 
-Per-grain ``delta_Z_i = 3 + zeta_i - Z_i`` (SPEC section 6) runs from -3
+Per-grain ``delta_Z_i = 3 + zeta_i - Z_i`` (docs/model.md section 6) runs from -3
 (hyperstatic, six non-sliding contacts) to +3 (hypostatic, no contact).  It is
 shown on a diverging map centred on 0, by default matplotlib's ``RdBu_r``:
 negative (hyperstatic, "solid") is blue, positive (hypostatic, "liquid") is red,

@@ -1,4 +1,4 @@
-"""``activegran render``: pictures and videos of a run file (SPEC section 8).
+"""``activegran render``: pictures and videos of a run file (docs/model.md section 8).
 
     activegran render RUN.h5 [--snapshot OUT.png] [--frame INDEX] [--kymograph OUT.png]
                              [--video OUT.mp4|OUT.gif] [--kymograph-video OUT.mp4|OUT.gif]
@@ -50,7 +50,7 @@ def add_render_parser(subparsers) -> argparse.ArgumentParser:
     p = subparsers.add_parser(
         "render",
         help="pictures and videos of a run file (snapshot, kymograph, MP4/GIF)",
-        description="Pictures of a run file (SPEC section 8). Give at least one output.",
+        description="Pictures of a run file (docs/model.md section 8). Give at least one output.",
     )
     p.add_argument("run_file", help="run file (H5MD) written by `activegran run`")
     p.add_argument("--snapshot", metavar="OUT.png", help="picture of one saved frame")

@@ -1,6 +1,6 @@
-"""Spatio-temporal diagram of delta_Z along the central line of the cell (SPEC section 8).
+"""Spatio-temporal diagram of delta_Z along the central line of the cell (docs/model.md section 8).
 
-:func:`kymograph_line` samples, at one time, the ``delta_Z_i`` (SPEC section 6)
+:func:`kymograph_line` samples, at one time, the ``delta_Z_i`` (docs/model.md section 6)
 of the grain covering each of ``width`` points of the line ``y = 0``; stacking
 lines over time gives the kymograph (``x`` across, time down), drawn with the
 same lookup table as the snapshots (:mod:`activegran.render.colormap`).

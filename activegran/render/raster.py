@@ -1,9 +1,9 @@
-"""Offscreen snapshot of the sheared cell, rasterised in one Taichi kernel (SPEC section 8).
+"""Offscreen snapshot of the sheared cell, rasterised in one Taichi kernel (docs/model.md section 8).
 
-Every disk is drawn to scale, coloured by its ``delta_Z_i`` (SPEC section 6) through
+Every disk is drawn to scale, coloured by its ``delta_Z_i`` (docs/model.md section 6) through
 the lookup table of :mod:`activegran.render.colormap`, together with its periodic
 copies: ``x +- Lx`` near the left/right edges and ``(x -+ offset, y -+ Ly)`` near the
-sheared top/bottom edges (SPEC section 4).  The picture shows the axis-aligned cell
+sheared top/bottom edges (docs/model.md section 4).  The picture shows the axis-aligned cell
 ``[-Lx/2, Lx/2) x [-Ly/2, Ly/2)`` with its outline, a legend bar on the right, and
 optional orientation arrows along ``e_i = (cos theta_i, sin theta_i)``.
 
@@ -78,7 +78,7 @@ def check_frame(frame: Frame, need_theta: bool = False) -> None:
 
 
 def periodic_images(position, reach, box: Box):
-    """Copies of each disk that reach into the cell (SPEC section 4, Lees-Edwards).
+    """Copies of each disk that reach into the cell (docs/model.md section 4, Lees-Edwards).
 
     position (N, 2) [d]; reach (N,) [d]: how far from its centre a disk matters.
     A disk near the bottom has a copy in the row above at ``(x + offset, y + Ly)``,
@@ -256,7 +256,7 @@ def _raster_core(colormap_name: str, palette: tuple):
 
 
 class SnapshotRenderer:
-    """Offscreen RGB pictures of frames (SPEC section 8), a fixed canvas per renderer.
+    """Offscreen RGB pictures of frames (docs/model.md section 8), a fixed canvas per renderer.
 
     width, height: the whole picture [px], legend panel included (``height``
     defaults to a square cell panel).  The cell is fitted into the panel for each

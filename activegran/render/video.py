@@ -1,4 +1,4 @@
-"""Videos of snapshots and of growing kymographs (SPEC section 8): MP4, GIF as fallback.
+"""Videos of snapshots and of growing kymographs (docs/model.md section 8): MP4, GIF as fallback.
 
 Frames are streamed: each picture is encoded as soon as it arrives and then
 dropped, so memory does not grow with the number of frames (MP4 through
@@ -36,7 +36,7 @@ def ffmpeg_available() -> bool:
 
 
 def frame_caption(frame: Frame, mu: float | None = None) -> str:
-    """``t``, strain ``gamma``, area fraction ``phi`` (SPEC section 6) and, if given, ``mu``."""
+    """``t``, strain ``gamma``, area fraction ``phi`` (docs/model.md section 6) and, if given, ``mu``."""
     diameter = np.asarray(frame.diameter, dtype=float)
     phi = np.sum(np.pi * diameter**2 / 4.0) / frame.box.area
     text = f"t = {frame.time:.2f} \u03c4   \u03b3 = {frame.strain:.3f}   \u03c6 = {phi:.3f}"
@@ -193,7 +193,7 @@ def write_snapshot_video(
     width: int = 1024,
     arrows: bool | None = None,
 ) -> Path:
-    """A video of snapshots (SPEC section 8), one per frame, streamed.
+    """A video of snapshots (docs/model.md section 8), one per frame, streamed.
 
     renderer: reused if given, else one of ``width`` px is made.  overlay: True
     writes :func:`frame_caption` (time, strain, phi, and ``mu`` when an iterable
@@ -230,7 +230,7 @@ def write_kymograph_video(
     figure_size: tuple[float, float] = (8.0, 6.0),
     dpi: int = 120,
 ) -> Path:
-    """A growing kymograph (SPEC section 8): video frame k shows the lines up to its time.
+    """A growing kymograph (docs/model.md section 8): video frame k shows the lines up to its time.
 
     frame_count: number of video frames (default: one per line, at most 300),
     spread evenly over the lines; the last frame shows them all.
