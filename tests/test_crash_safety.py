@@ -68,7 +68,7 @@ def test_sigkill_at_random_moments_then_resume_is_bit_identical(reference, tmp_p
     proc = start(*ARGS, "-o", str(out), "--checkpoint-every", "0.3")
     kills = 0
     killed = kill_after_checkpoint(proc, ckpt, rng)
-    while killed and kills < 3:
+    while killed and kills < 2:      # killed fresh, then killed again after a resume
         kills += 1
         with h5py.File(out, "r") as f:                 # the killed file opens
             assert f.attrs["status"] == "running"

@@ -12,26 +12,28 @@ SCRIPT = """
 import sys, numpy as np
 from activegran import config
 from activegran.simulation import Simulation
-cfg = config.load(overrides={"system.particles": 64, "preparation.duration": 2.0,
-                             "run.strain": 0.2, "run.transient_strain": 0.05,
-                             "flow.activity": 0.5, "engine.parallel": sys.argv[2]})
-sim = Simulation([cfg, cfg.replace(system__seed=2)])
-sim.run()
-e = sim.engine
-assert e.parallel == sys.argv[2]
-np.savez(sys.argv[1], x=e.x.to_numpy(), u=e.u.to_numpy(), w=e.omega.to_numpy(),
-         xi=e.xi.to_numpy(), inst=e.inst.to_numpy())
+for mode in sys.argv[2:]:   # the modes of one thread count share a process (one Taichi start)
+    cfg = config.load(overrides={"system.particles": 64, "preparation.duration": 2.0,
+                                 "run.strain": 0.2, "run.transient_strain": 0.05,
+                                 "flow.activity": 0.5, "engine.parallel": mode})
+    sim = Simulation([cfg, cfg.replace(system__seed=2)])
+    sim.run()
+    e = sim.engine
+    assert e.parallel == mode
+    np.savez(f"{sys.argv[1]}{mode}.npz", x=e.x.to_numpy(), u=e.u.to_numpy(), w=e.omega.to_numpy(),
+             xi=e.xi.to_numpy(), inst=e.inst.to_numpy())
 """
 
 
 def test_one_and_two_threads_and_both_parallel_modes_agree_bitwise(tmp_path):
     out = {}
-    for threads, mode in ((1, "systems"), (2, "systems"), (2, "grains")):
-        path = tmp_path / f"t{threads}{mode}.npz"
+    for threads, modes in ((1, ("systems",)), (2, ("systems", "grains"))):
+        stem = tmp_path / f"t{threads}"
         env = dict(os.environ, ACTIVEGRAN_THREADS=str(threads))
-        subprocess.run([sys.executable, "-c", SCRIPT, str(path), mode], check=True, env=env,
+        subprocess.run([sys.executable, "-c", SCRIPT, str(stem), *modes], check=True, env=env,
                        capture_output=True, timeout=600)
-        out[threads, mode] = np.load(path)
+        for mode in modes:
+            out[threads, mode] = np.load(f"{stem}{mode}.npz")
     ref = out[1, "systems"]
     for case in ((2, "systems"), (2, "grains")):
         for key in ("x", "u", "w", "xi", "inst"):
