@@ -2,15 +2,18 @@
 
     python scripts/make_media.py [-o media] [-N 400] [-I 0.05] [--activities 0 0.6]
                                  [--strain 4] [--width 1024] [--video-width 720] [--video-quality 4]
-                                 [--video-frames 50] [--keep-runs DIR [--reuse-runs]]
+                                 [--video-frames 50] [--arrows] [--keep-runs DIR [--reuse-runs]]
 
 Runs one system per activity (one batched Simulation; the systems share the seed,
 so they start from the same prepared packing) into run files in a temporary
 directory (or ``--keep-runs DIR``), then draws from each run file, through the
 code of ``activegran render``:
 
-- ``snapshot_I<I>_A<A>.png``: the last frame, delta_Z_i colours, caption band;
+- ``snapshot_I<I>_A<A>.png``: the last frame, delta_Z_i colours, caption band (with
+  ``--arrows``: the body axis e_i of every disk);
 - ``kymograph_I<I>_A<A>.png``: delta_Z_i along y = 0 against time;
+- ``delta_z_histogram_I<I>.png``: the per-grain delta_Z_i distribution of every run, from
+  the sampled histograms after the transient (a quarter of the strain);
 - ``shear_I<I>_A<A>.mp4``: every saved frame of the most active run (<= 60 frames).
 
 For each file it prints the equivalent command line (``activegran run`` for the
@@ -66,6 +69,47 @@ def tag(inertial_number: float, activity: float) -> str:
     return f"I{inertial_number:g}_A{activity:g}"
 
 
+def steady_histogram(path) -> tuple:
+    """(bin edges, probability density) of the per-grain delta_Z_i over the samples after
+    the run's transient (``observables/delta_z_histogram``, one histogram per sample)."""
+    import tomllib
+
+    import numpy as np
+
+    from activegran.simulation import DZ_BINS
+
+    transient = tomllib.loads(io.read_config_text(path))["run"]["transient_strain"]
+    with io.open_run(path) as f:
+        shear_rate = float(f["parameters"].attrs["shear_rate"])
+        g = f["observables/delta_z_histogram"]
+        counts, time = g["value"][:], g["time"][:]
+    keep = shear_rate * time >= transient
+    total = counts[keep].sum(axis=0).astype(float)
+    return DZ_BINS, total / (total.sum() * np.diff(DZ_BINS))
+
+
+def delta_z_histograms(paths, activities, inertial_number, out: Path):
+    """One figure: the per-grain delta_Z_i distributions of the runs, side by side as steps."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(6.4, 4.0), dpi=120)
+    for path, activity in zip(paths, activities):
+        edges, density = steady_histogram(path)
+        ax.stairs(density, edges, label=f"A = {activity:g}", linewidth=1.8)
+    ax.axvline(0.0, color="0.5", linewidth=0.8)
+    ax.axvspan(1.75, 2.25, color="0.9", zorder=0, label="near 2")
+    ax.set_xlabel(r"per-grain $\delta Z_i = 3 + \zeta_i - Z_i$")
+    ax.set_ylabel("probability density")
+    ax.set_title(f"I = {inertial_number:g}: hyperstatic < 0 < hypostatic")
+    ax.legend(frameon=False)
+    fig.tight_layout()
+    fig.savefig(out)
+    plt.close(fig)
+
+
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("-o", "--output", default="media", help="folder of the pictures (default media)")
@@ -78,6 +122,7 @@ def main(argv=None) -> int:
     p.add_argument("--video-quality", type=float, default=4.0,
                    help="MP4 quality 0..10 (default 4: under 2 MB for 50 frames at 720 px)")
     p.add_argument("--video-frames", type=int, default=50, help=f"frames of the MP4 (<= {MAX_VIDEO_FRAMES})")
+    p.add_argument("--arrows", action="store_true", help="draw the orientation e_i on the snapshots")
     p.add_argument("--keep-runs", metavar="DIR", help="write the run files here instead of a temp dir")
     p.add_argument("--reuse-runs", action="store_true", help="draw from the run files in --keep-runs DIR")
     a = p.parse_args(argv)
@@ -114,10 +159,14 @@ def main(argv=None) -> int:
         for activity, path in zip(a.activities, paths):
             name = tag(a.inertial_number, activity)
             snapshot, kymograph = out / f"snapshot_{name}.png", out / f"kymograph_{name}.png"
-            render_run(path, snapshot=snapshot, kymograph=kymograph, width=a.width, progress=False)
+            render_run(path, snapshot=snapshot, kymograph=kymograph, width=a.width, arrows=a.arrows,
+                       progress=False)
             command = ["activegran", "render", path.name, "--snapshot", str(snapshot),
                        "--kymograph", str(kymograph), "--width", str(a.width)]
-            made.append(((snapshot, kymograph), shlex.join(command)))
+            made.append(((snapshot, kymograph), shlex.join(command + ["--arrows"] * a.arrows)))
+        histogram = out / f"delta_z_histogram_I{a.inertial_number:g}.png"
+        delta_z_histograms(paths, a.activities, a.inertial_number, histogram)
+        made.append(((histogram,), "scripts/make_media.py (observables/delta_z_histogram of the run files)"))
         most_active = max(range(len(paths)), key=lambda k: a.activities[k])
         name = tag(a.inertial_number, a.activities[most_active])
         movie = out / f"shear_{name}.mp4"
