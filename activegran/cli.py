@@ -1,4 +1,4 @@
-"""Command line: ``activegran run | bench | render | demo | sweep | analyze | info | config``.
+"""Command line: ``activegran run | bench | render | export | demo | sweep | analyze | info | config``.
 
 Every user error ends in one line on stderr and exit code 2.
 """
@@ -30,13 +30,15 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--version", action="version", version=f"activegran {__version__}")
     sub = p.add_subparsers(dest="command", required=True)
 
-    r = sub.add_parser("run", help="simulate one system (SPEC sections 2-6) and write a run file")
+    r = sub.add_parser("run", help="simulate one system (docs/model.md sections 2-6) and write a run file")
     r.add_argument("config", nargs="?", help="TOML config file (defaults when omitted)")
     r.add_argument("-I", "--inertial-number", type=float, help="inertial number I (0, 1]")
     r.add_argument("-A", "--activity", type=float, help="activity A = F/(P d) >= 0")
     r.add_argument("-N", "--particles", type=int, help="number of disks")
     r.add_argument("--strain", type=float, help="total shear strain")
-    r.add_argument("--transient", type=float, help="strain discarded before averaging")
+    r.add_argument("--transient", type=float, metavar="STRAIN",
+                   help="strain discarded before averaging (default 5; when only --strain is "
+                        "given and it is not above 5: a quarter of it)")
     r.add_argument("--seed", type=int, help="seed of the initial state")
     r.add_argument("--arch", choices=("cpu", "cuda"), help="Taichi backend")
     r.add_argument("--set", action="append", default=[], metavar="SECTION.KEY=VALUE",
@@ -67,10 +69,12 @@ def _parser() -> argparse.ArgumentParser:
                         "list to time each (the --workers cases use the first)")
 
     from .demo import add_demo_parser
+    from .export import add_export_parser
     from .render.commands import add_render_parser
     from .sweep import add_analyze_parser, add_sweep_parser
 
     add_render_parser(sub)
+    add_export_parser(sub)
     add_demo_parser(sub)
     add_sweep_parser(sub)
     add_analyze_parser(sub)
@@ -101,7 +105,7 @@ def _run(args) -> int:
         v = getattr(args, flag)
         if v is not None:
             overrides.append(f"{key}={v!r}" if isinstance(v, str) else f"{key}={v}")
-    cfg = cfgmod.load(args.config, overrides)
+    cfg, note = cfgmod.load_run(args.config, overrides)
     out = Path(args.output)
     if out.suffix.lower() not in (".h5", ".hdf5", ".h5md"):
         raise UsageError(f"output {out} should end in .h5 (an HDF5/H5MD run file)")
@@ -111,7 +115,7 @@ def _run(args) -> int:
     ckpt = default_path(out) if args.checkpoint_every >= 0 else None
     summary = sim.run(outputs=[str(out)], progress=not args.quiet, checkpoint=ckpt,
                       checkpoint_every=max(0.0, args.checkpoint_every))[0]
-    print(format_summary(summary, out, sim))
+    print(format_summary(summary, out, sim, note=note))
     return 0
 
 
@@ -145,8 +149,8 @@ def _resume(args) -> int:
     return 0
 
 
-def format_summary(s: dict, path, sim=None) -> str:
-    """The closing one-screen summary of a run."""
+def format_summary(s: dict, path, sim=None, note: str | None = None) -> str:
+    """The closing one-screen summary of a run (``note``: how the transient was chosen)."""
     from .observables import orientation_text
 
     def pm(key, fmt=".4f"):
@@ -158,6 +162,7 @@ def format_summary(s: dict, path, sim=None) -> str:
         f"  I = {s['inertial_number']:g}   A = {s['activity']:g}   "
         f"shear rate = {s['shear_rate']:.4g}/tau   dt = {s['time_step']:.3g} tau",
         f"  averaged over strain {s['strain_averaged']:.2f} ({s['samples']} samples)",
+        *([f"  note: {note}"] if note else []),
         f"  mu          = {pm('mu')}",
         f"  phi         = {pm('phi')}",
         f"  sigma_yy/P  = {pm('sigma_yy')}",
@@ -216,7 +221,7 @@ def main(argv=None) -> int:
             from .sweep import analyze_main
 
             return analyze_main(args)
-        if getattr(args, "handler", None) is not None:  # render, demo
+        if getattr(args, "handler", None) is not None:  # render, export, demo
             return args.handler(args)
     except (ConfigError, UsageError, RunFileError, BackendError, SimulationError,
             ValueError, OSError) as exc:
