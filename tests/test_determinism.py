@@ -4,6 +4,7 @@ system: bit-identical trajectories (no order-dependent float sums)."""
 import os
 import subprocess
 import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -16,7 +17,9 @@ for mode in sys.argv[2:]:   # the modes of one thread count share a process (one
     cfg = config.load(overrides={"system.particles": 64, "preparation.duration": 2.0,
                                  "run.strain": 0.2, "run.transient_strain": 0.05,
                                  "flow.activity": 0.5, "engine.parallel": mode})
-    sim = Simulation([cfg, cfg.replace(system__seed=2)])
+    sim = Simulation([cfg, cfg.replace(system__seed=2),
+                      cfg.replace(system__seed=3, flow__activity=1.0, flow__activity_onset="ramp",
+                                  barostat__stress="total", locostat__reading="rate")])
     sim.run()
     e = sim.engine
     assert e.parallel == mode
@@ -25,7 +28,12 @@ for mode in sys.argv[2:]:   # the modes of one thread count share a process (one
 """
 
 
-def test_one_and_two_threads_and_both_parallel_modes_agree_bitwise(tmp_path):
+REFERENCE = Path(__file__).parent / "data" / "trajectory_reference.npz"
+KEYS = ("x", "u", "w", "xi", "inst")
+
+
+def trajectories(tmp_path) -> dict:
+    """{(threads, mode): arrays} of the script's batch after preparation and shear."""
     out = {}
     for threads, modes in ((1, ("systems",)), (2, ("systems", "grains"))):
         stem = tmp_path / f"t{threads}"
@@ -34,10 +42,30 @@ def test_one_and_two_threads_and_both_parallel_modes_agree_bitwise(tmp_path):
                        capture_output=True, timeout=600)
         for mode in modes:
             out[threads, mode] = np.load(f"{stem}{mode}.npz")
-    ref = out[1, "systems"]
-    for case in ((2, "systems"), (2, "grains")):
-        for key in ("x", "u", "w", "xi", "inst"):
-            np.testing.assert_array_equal(ref[key], out[case][key], err_msg=f"{key} {case}")
+    return out
+
+
+def test_one_and_two_threads_and_both_parallel_modes_agree_bitwise(tmp_path):
+    """... and agree bitwise with the stored reference: a change of the code that is meant to
+    keep the physics (a refactoring, a faster kernel) keeps every bit of a batch of three
+    active systems (abrupt and ramped onset, both barostat stresses, both locostat readings)
+    through a preparation and ~6000 sheared steps.  A change of the physics rewrites it:
+    ``python tests/test_determinism.py`` (and says so in its commit)."""
+    out = trajectories(tmp_path)
+    ref = np.load(REFERENCE)
+    for case, arrays in out.items():
+        for key in KEYS:
+            np.testing.assert_array_equal(ref[key], arrays[key], err_msg=f"{key} {case}")
+
+
+if __name__ == "__main__":   # rewrite the reference (the physics changed on purpose)
+    import tempfile
+
+    with tempfile.TemporaryDirectory() as tmp:
+        arrays = trajectories(Path(tmp))[1, "systems"]
+        REFERENCE.parent.mkdir(exist_ok=True)
+        np.savez_compressed(REFERENCE, **{k: arrays[k] for k in KEYS})
+    print(f"wrote {REFERENCE}")
 
 
 def test_auto_parallel_mode_follows_the_cost_model():
