@@ -68,6 +68,12 @@ def init(arch: str = "cpu", threads: int | None = None, debug: bool = False):
     return ti
 
 
+def ensure():
+    """Taichi, started with the defaults (CPU, all cores) unless it runs already (on whatever
+    arch and threads it was started with): what an Engine calls on first use."""
+    return _STATE["ti"] if _STATE else init()
+
+
 def restart(threads: int | None = None):
     """Stop Taichi and start it again on the same arch with ``threads`` CPU threads (for
     ``activegran bench``, which compares thread counts in one process).  Every field and

@@ -70,7 +70,7 @@ def _case(n, b, steps, arch, threads, parallel="auto", barrier=None):
         steps = max(20, int(3.0 / max(per, 1e-7)))
     if barrier is not None:   # concurrent workers: time the same window
         barrier.wait()
-    r0 = e.rebuilds.to_numpy().sum()
+    r0 = e.neighbours.rebuilds.to_numpy().sum()
     t = time.perf_counter()
     e.advance(steps)   # as Simulation.run advances between two observations
     e.steps.to_numpy()
@@ -83,7 +83,7 @@ def _case(n, b, steps, arch, threads, parallel="auto", barrier=None):
         precision="float64",
         steps=steps, seconds=round(wall, 4),
         particle_steps_per_s=round(n * b * steps / wall, 1),
-        rebuilds_per_step=round(float(e.rebuilds.to_numpy().sum() - r0) / (b * steps), 4),
+        rebuilds_per_step=round(float(e.neighbours.rebuilds.to_numpy().sum() - r0) / (b * steps), 4),
         compile_s=round(compile_s, 3), setup_s=round(setup_s, 3),
         # the state timed (the same preparation for every case): contacts cost most
         coordination=round(float(inst[:, Q.coordination].mean()), 4),

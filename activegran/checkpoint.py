@@ -170,3 +170,61 @@ def pack_samples(samples: list[dict]) -> tuple[list[str], np.ndarray]:
 
 def unpack_samples(keys, table) -> list[dict]:
     return [{k: float(v) for k, v in zip(keys, row)} for row in np.asarray(table)]
+
+
+def simulation_state(sim) -> dict:
+    """What :func:`write` keeps of a Simulation: its configs and outputs, the whole engine,
+    the loop position and, per system, the track (samples, histograms, running sums)."""
+    from .operations import DZ_BINS
+
+    tracks, arrays = [], []
+    nb = sim.engine.nbins
+    for t in sim.tracks:
+        keys, table = pack_samples(t.samples)
+        tracks.append(dict(total_steps=t.total_steps, obs_every=t.obs_every,
+                           frame_every=t.frame_every, kymo_every=t.kymo_every,
+                           last_acc_steps=t.last_acc_steps, done=t.done, failed=t.failed,
+                           has_last_acc=t.last_acc is not None, sample_keys=keys))
+        arrays.append(dict(
+            samples=table,
+            hist_x=np.array(t.hist_x, dtype=np.int64).reshape(-1, nb),
+            hist_v=np.array(t.hist_v, dtype=np.int64).reshape(-1, nb),
+            dz_hist=np.array(t.dz_hist, dtype=np.int64).reshape(-1, len(DZ_BINS) - 1),
+            last_acc=np.zeros(0) if t.last_acc is None else t.last_acc))
+    prep = getattr(sim, "preparation_result", None)
+    host = dict(
+        prepared=sim.prepared, started=sim.started, step_count=sim.step_count,
+        prep_done=sim._prep_done, failures={str(b): m for b, m in sim.failures.items()},
+        strain=sim.engine.strain.to_numpy().tolist() if sim.started else [0.0] * sim.systems,
+        preparation_result=None if prep is None else {k: v.tolist() for k, v in prep.items()},
+        tracks=tracks,
+        rows=[None if w is None or w.f is None else w.rows() for w in sim.writers],
+    )
+    return dict(host=host, configs=[c.to_toml() for c in sim.configs], outputs=sim.outputs,
+                engine=sim.engine.snapshot(), tracks=arrays if sim.tracks else [{}] * sim.systems)
+
+
+def restore_simulation(sim, state: dict):
+    """Put the host side of :func:`simulation_state` back into ``sim`` (whose engine has
+    been restored already)."""
+    from .operations import Track
+
+    h = state["host"]
+    sim.prepared, sim.started = bool(h["prepared"]), bool(h["started"])
+    sim.step_count, sim._prep_done = int(h["step_count"]), int(h["prep_done"])
+    sim.failures = {int(b): m for b, m in h["failures"].items()}
+    if h["preparation_result"] is not None:
+        sim.preparation_result = {k: np.array(v) for k, v in h["preparation_result"].items()}
+    sim.tracks = []
+    for meta, arr in zip(h["tracks"], state["tracks"]):
+        t = Track(total_steps=meta["total_steps"], obs_every=meta["obs_every"],
+                  frame_every=meta["frame_every"], kymo_every=meta["kymo_every"],
+                  last_acc_steps=meta["last_acc_steps"], done=meta["done"],
+                  failed=meta["failed"])
+        t.samples = unpack_samples(meta["sample_keys"], arr["samples"])
+        t.hist_x, t.hist_v = list(arr["hist_x"]), list(arr["hist_v"])
+        t.dz_hist = list(arr["dz_hist"])
+        t.last_acc = np.array(arr["last_acc"]) if meta["has_last_acc"] else None
+        sim.tracks.append(t)
+    sim.outputs = list(state["outputs"])
+    sim._resume_rows = [r or {} for r in h["rows"]]

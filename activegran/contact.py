@@ -23,6 +23,46 @@ class ContactLaw:
     tangential_compliance: ti.f64  # 1/k_t (0 when k_t = 0)
 
 
+# the law's settable constants, in the order an engine stores them (one f64 field: changing
+# them needs no recompile), the last the share of the overlap taken off the torque lever
+# arms; LEVER_ARMS: contact.lever_arm -> that share
+LAW_CONSTANTS = ("normal_stiffness", "tangential_stiffness", "friction", "damping_ratio",
+                 "arm_overlap_share")
+LEVER_ARMS = {"contact_point": 1.0, "radius": 0.0}
+
+
+def law_values(normal_stiffness, tangential_stiffness, friction, damping_ratio,
+               lever_arm="contact_point") -> tuple:
+    """The values of :data:`LAW_CONSTANTS` for these settings."""
+    return (float(normal_stiffness), float(tangential_stiffness), float(friction),
+            float(damping_ratio), LEVER_ARMS[lever_arm])
+
+
+_AT = {name: k for k, name in enumerate(LAW_CONSTANTS)}
+
+
+@ti.func
+def law_from(values: ti.template()):
+    """The :class:`ContactLaw` of a field holding :data:`LAW_CONSTANTS`."""
+    kt = values[ti.static(_AT["tangential_stiffness"])]
+    compliance = 0.0
+    if kt > 0.0:
+        compliance = 1.0 / kt
+    return ContactLaw(normal_stiffness=values[ti.static(_AT["normal_stiffness"])],
+                      tangential_stiffness=kt,
+                      friction=values[ti.static(_AT["friction"])],
+                      damping_ratio=values[ti.static(_AT["damping_ratio"])],
+                      tangential_compliance=compliance)
+
+
+@ti.func
+def arm_share(values: ti.template()):
+    """The share of the overlap taken off the lever arms, from a field of
+    :data:`LAW_CONSTANTS` (read where it is used, not kept with the law: kernels are compiled
+    with fast math, and this keeps the rounding the engine always had)."""
+    return values[ti.static(_AT["arm_overlap_share"])]
+
+
 @ti.func
 def evaluate(
     law,
@@ -57,3 +97,47 @@ def evaluate(
         xi_new = sign * limit * law.tangential_compliance
         ft = -law.tangential_stiffness * xi_new
     return fn, ft, xi_new, sliding
+
+
+@ti.func
+def touching(dr, touch):
+    """Whether two disks at r_ij = dr with radii adding up to ``touch`` overlap."""
+    dist2 = dr.norm_sqr()
+    return dist2 < touch * touch and dist2 > 0.0
+
+
+@ti.func
+def pair_force(law, share, dr, radius_i, radius_j, du, dp, wi, wj, mi, mj, xi, dt):
+    """The force of j on i of a touching pair (docs/model.md section 3), seen from i.
+
+    share: the share of the overlap taken off the lever arms (:func:`arm_share`);
+    dr: r_ij through the image the pair is listed with; du, dp: u_i - u_j at the half step
+    and predicted at the full step, the image's velocity taken off; wi, wj: spins; xi: the
+    pair's tangential history; dt: its increment's time step (0: evaluate only).  With
+    ``n = r_ij/|r_ij|``, ``t = (-n_y, n_x)`` and lever arms ``a = d/2 - share * delta/2``,
+    the relative tangential velocity at the contact point is
+    ``v_t = du . t - (w_i a_i + w_j a_j)``.  Returns ``(f_ij, a_i f_t, xi_new, sliding,
+    overlap delta)``: the torque on i is ``-a_i f_t`` (handed out as the product, which the
+    caller subtracts: kernels are compiled with fast math, and the same expressions keep the
+    same rounding).
+    """
+    dist2 = dr.norm_sqr()
+    touch = radius_i + radius_j
+    inv_dist = 1.0 / ti.sqrt(dist2)
+    dist = dist2 * inv_dist
+    n = dr * inv_dist
+    t = ti.Vector([-n[1], n[0]])
+    half = 0.5 * (touch - dist) * share
+    arm_i = radius_i - half
+    arm_j = radius_j - half
+    vt = du.dot(t) - (wi * arm_i + wj * arm_j)
+    m_eff = mi * mj / (mi + mj)
+    fn, ft, xi_new, sliding = evaluate(law, touch - dist, dp.dot(n), vt, m_eff, xi, dt)
+    return fn * n + ft * t, arm_i * ft, xi_new, sliding, touch - dist
+
+
+@ti.func
+def elastic_energy_half(law, overlap, xi):
+    """Half the elastic energy of a touching pair, k_n delta^2/2 + k_t xi^2/2 (each side of
+    the pair adds its half)."""
+    return 0.25 * law.normal_stiffness * overlap * overlap + 0.25 * law.tangential_stiffness * xi**2

@@ -144,7 +144,7 @@ class DemoLoop:
         if not self.paused:
             before, steps_before = engine.acc.to_numpy()[0], int(engine.acc_steps.to_numpy()[0])
             engine.advance(self.steps_per_frame)
-            self.sim._check_health(stage="demo")
+            self.sim.check_health(stage="demo")
             after, steps_after = engine.acc.to_numpy()[0], int(engine.acc_steps.to_numpy()[0])
             if steps_after > steps_before:
                 self._readout = self._readout_from((after - before) / (steps_after - steps_before))

@@ -16,9 +16,16 @@ from __future__ import annotations
 import numpy as np
 
 
+def nearest(t):
+    """The nearest integer as the kernels take it: ``floor(t + 1/2)`` (``np.round`` rounds
+    half-integers to even; the two agree elsewhere, and a pair half a box apart is never a
+    neighbour)."""
+    return np.floor(np.asarray(t) + 0.5)
+
+
 def image_index(dy, ly):
-    """Which periodic row the partner's nearest image lies in (``round(dy/ly)``)."""
-    return np.round(np.asarray(dy) / ly)
+    """Which periodic row the partner's nearest image lies in."""
+    return nearest(np.asarray(dy) / ly)
 
 
 def displacement(ri, rj, lx, ly, offset):
@@ -30,8 +37,23 @@ def displacement(ri, rj, lx, ly, offset):
     k = image_index(dy, ly)
     dy = dy - k * ly
     dx = dx - k * offset
-    dx = dx - lx * np.round(dx / lx)
+    dx = dx - lx * nearest(dx / lx)
     return np.stack([dx, dy], axis=-1), k
+
+
+def image_displacement(ri, rj, k, m, lx, ly, offset):
+    """``r_i - r_j`` through the given image of j: ``- k (offset, L_y) - m (L_x, 0)`` (the
+    image a neighbour-list slot stores)."""
+    ri = np.asarray(ri, dtype=float)
+    rj = np.asarray(rj, dtype=float)
+    dx = ((ri[..., 0] - rj[..., 0]) - k * offset) - m * lx
+    dy = (ri[..., 1] - rj[..., 1]) - k * ly
+    return np.stack([dx, dy], axis=-1)
+
+
+def wrap_offset(offset, lx):
+    """The Lees-Edwards offset brought into ``[-L_x/2, L_x/2)``."""
+    return offset - lx * np.floor(offset / lx + 0.5)
 
 
 def wrap(r, u, lx, ly, offset, image_velocity):
@@ -56,8 +78,9 @@ _TI_FUNCS: dict = {}
 def taichi_funcs():
     """The kernel-side twins, built on first use (so this module imports without Taichi).
 
-    Returns a namespace with ``displacement(ri, rj, lx, ly, offset) -> (dr, k)`` and
-    ``wrap(r, lx, ly, offset) -> (r, k)`` as ``ti.func``.
+    Returns a namespace with ``displacement(ri, rj, lx, ly, offset) -> (dr, k)``,
+    ``image_displacement(ri, rj, k, m, lx, ly, offset) -> dr``, ``wrap(r, lx, ly, offset) ->
+    (r, k)`` and ``wrap_offset(offset, lx)`` as ``ti.func``.
     """
     if not _TI_FUNCS:
         import types
@@ -77,6 +100,16 @@ def taichi_funcs():
             return ti.Vector([dx, dy]), k
 
         @ti.func
+        def ti_image_displacement(ri, rj, k, m, lx, ly, offset):
+            dx = ((ri[0] - rj[0]) - k * offset) - m * lx
+            dy = (ri[1] - rj[1]) - k * ly
+            return ti.Vector([dx, dy])
+
+        @ti.func
+        def ti_wrap_offset(offset, lx):
+            return offset - lx * ti.floor(offset / lx + 0.5)
+
+        @ti.func
         def ti_wrap(r, lx, ly, offset):
             k = ti.floor((r[1] + 0.5 * ly) / ly)
             y = r[1] - k * ly
@@ -84,5 +117,7 @@ def taichi_funcs():
             x -= lx * ti.floor((x + 0.5 * lx) / lx)
             return ti.Vector([x, y]), k
 
-        _TI_FUNCS["ns"] = types.SimpleNamespace(displacement=ti_displacement, wrap=ti_wrap)
+        _TI_FUNCS["ns"] = types.SimpleNamespace(
+            displacement=ti_displacement, image_displacement=ti_image_displacement,
+            wrap=ti_wrap, wrap_offset=ti_wrap_offset)
     return _TI_FUNCS["ns"]

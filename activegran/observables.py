@@ -114,3 +114,34 @@ def orientation_text(summary: dict) -> list[str]:
         else:
             lines.append(f"  {label}  = {note or 'undetermined'} ({what})")
     return lines
+
+
+# the per-sample quantities averaged with block errors in the steady state
+AVERAGED = ("mu", "phi", "coordination", "sliding_fraction", "delta_z", "delta_sigma",
+            "frac_dz2", "sigma_yy", "kinetic_yy", "mu_kinetic", "sigma_xx")
+
+
+def steady_state(cfg, track) -> dict:
+    """The summary of one system (docs/model.md 6): the samples of ``track``
+    (:class:`activegran.operations.Track`) after ``run.transient_strain``, averaged with
+    block-average errors over ``run.error_blocks`` blocks (``KEY``, ``KEY_err`` for each of
+    :data:`AVERAGED`), the orientation statistics of their histograms, the per-grain
+    delta_Z histogram (``dz_hist``), the strain averaged over, samples and steps."""
+    t = track
+    keep = [k for k, s in enumerate(t.samples) if s["strain"] >= cfg.run.transient_strain]
+    blocks = cfg.run.error_blocks
+    out = dict(inertial_number=cfg.flow.inertial_number, activity=cfg.flow.activity)
+    for key in AVERAGED:
+        out[key], out[key + "_err"] = stats.block_average([t.samples[k][key] for k in keep],
+                                                          blocks)
+    bins = cfg.engine.histogram_bins
+    hists = {w: np.array([h[i] for i in keep]).reshape(-1, bins) for w, h in
+             (("x", t.hist_x), ("v", t.hist_v))}
+    out.update(orientation_summary(hists["x"], hists["v"], cfg.system.particles, blocks))
+    dz = np.array([t.dz_hist[k] for k in keep]).reshape(len(keep), -1)
+    out["dz_hist"] = dz.sum(axis=0) if keep else np.zeros(24, dtype=np.int64)
+    strains = [t.samples[k]["strain"] for k in keep]
+    out["strain_averaged"] = float(strains[-1] - cfg.run.transient_strain) if strains else 0.0
+    out["samples"] = len(keep)
+    out["steps"] = int(t.total_steps)
+    return out

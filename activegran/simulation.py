@@ -4,7 +4,7 @@
 in the same kernel launches (they must agree on ``config.SHARED_KEYS``).
 ``run()`` does, in order:
 
-1. preparation (SPEC 4b): the random gas is compressed isotropically to ``P``
+1. preparation (docs/model.md 4b): the random gas is compressed isotropically to ``P``
    for ``preparation.duration`` time units (no shear, no activity);
 2. onset: the affine profile ``u_x = gamma_dot y`` is added, the clocks start,
    the barostat switches to ``L_y`` only and the activity turns on;
@@ -13,7 +13,7 @@ in the same kernel launches (they must agree on ``config.SHARED_KEYS``).
    Observables are averaged over every step between samples
    (``run.observable_interval``), frames are saved every ``run.frame_interval``
    and the kymograph line every ``run.kymograph_interval`` (all in strain);
-4. summary (SPEC 6): samples after ``run.transient_strain`` are averaged, with
+4. summary (docs/model.md 6): samples after ``run.transient_strain`` are averaged, with
    block-average errors over ``run.error_blocks`` blocks.
 
 Nothing lost (see :mod:`activegran.checkpoint`): with ``checkpoint=PATH`` the whole
@@ -34,21 +34,18 @@ import signal
 import threading
 import time as _time
 import tomllib
-from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
-from . import backend, checkpoint, geometry, observables, stats, units
+from . import backend, checkpoint, geometry, health, observables, units
 from .config import SHARED_KEYS, SHARED_SECTIONS, Config, from_dict, to_dict
+from .engine import MODE_COMPRESS, MODE_SHEAR, Engine, EngineParameters
 from .executors import one_line
 from .frame import Box, Frame
+from .observables import INSTANT
+from .operations import DZ_BINS, Track, default_operations  # noqa: F401 (DZ_BINS: API)
 from .preparation import initial_state
-
-DZ_BINS = np.linspace(-3.0, 3.0, 25)   # per-grain delta_Z histogram (SPEC 6)
-DZ_NEAR_TWO = 0.25                      # |delta_Z_i - 2| below this counts as "near 2"
-MAX_OVERLAP = 0.05                      # [d]: far from the rigid limit (k_n = 1e4 P: ~1e-4)
-RUNAWAY_PHI = (0.01, 0.95)              # area fractions outside: the box exploded or collapsed
 
 SUMMARY_KEYS = (
     "inertial_number", "activity", "mu", "phi", "coordination", "sliding_fraction",
@@ -86,24 +83,6 @@ def check_batch(configs) -> None:
                 )
 
 
-@dataclass
-class _Track:
-    """Per-system bookkeeping on the host."""
-
-    total_steps: int
-    obs_every: int
-    frame_every: int
-    kymo_every: int
-    samples: list = field(default_factory=list)
-    hist_x: list = field(default_factory=list)
-    hist_v: list = field(default_factory=list)
-    dz_hist: list = field(default_factory=list)
-    last_acc: np.ndarray | None = None
-    last_acc_steps: int = 0
-    done: bool = False
-    failed: str | None = None
-
-
 class Simulation:
     """B independent systems (``len(configs)``) in one set of Taichi fields."""
 
@@ -115,8 +94,6 @@ class Simulation:
         self.configs = configs
         cfg = configs[0]
         backend.init(arch=cfg.engine.arch, threads=threads or cfg.engine.threads or None)
-        from .engine import MODE_COMPRESS, Engine
-
         self.derived = [units.derive(c) for c in configs]
         self.states = [initial_state(c) for c in configs]
         max_box = (
@@ -125,24 +102,8 @@ class Simulation:
         )
         d0 = self.derived[0]
         self.dt = d0.time_step
-        self.engine = Engine(
-            len(configs),
-            cfg.system.particles,
-            time_step=d0.time_step,
-            normal_stiffness=cfg.contact.stiffness,
-            tangential_stiffness=d0.tangential_stiffness,
-            friction=cfg.contact.friction,
-            damping_ratio=d0.damping_ratio,
-            pressure=cfg.flow.pressure,
-            skin=cfg.engine.skin,
-            max_diameter=cfg.system.diameter_max,
-            min_diameter=cfg.system.diameter_min,
-            max_box=max_box,
-            neighbour_capacity=cfg.engine.neighbour_capacity,
-            histogram_bins=cfg.engine.histogram_bins,
-            lever_arm=cfg.contact.lever_arm,
-            parallel=cfg.engine.parallel,
-        )
+        self.engine = Engine(len(configs), cfg.system.particles,
+                             EngineParameters(**units.engine_settings(cfg, d0, max_box)))
         e = self.engine
         for b, (st, c) in enumerate(zip(self.states, configs)):
             e.set_box(b, *st["box"])
@@ -158,7 +119,8 @@ class Simulation:
         self.prepared = False
         self.started = False
         self.step_count = 0
-        self.tracks: list[_Track] = []
+        self.tracks: list[Track] = []
+        self.operations: list[list] = []     # per system, see activegran.operations
         self.failures: dict[int, str] = {}   # system -> one-line reason it was stopped
         self.writers = [None] * len(configs)
         self.outputs: list[str | None] = [None] * len(configs)
@@ -192,14 +154,12 @@ class Simulation:
             self._prep_done += n
             if bar is not None:
                 bar.update(n)
-            self._check_health(stage="preparation")
+            self.check_health(stage="preparation")
             if self._prep_done < steps:
                 self._checkpoint_due()
         if bar is not None:
             bar.close()
         inst = self.engine.instant()
-        from .engine import INSTANT
-
         q = {k: i for i, k in enumerate(INSTANT)}
         self.preparation_result = dict(
             area_fraction=inst[:, q["area_fraction"]].copy(),
@@ -213,8 +173,6 @@ class Simulation:
 
     def start_shear(self):
         """Onset (SPEC 4, 4b): affine profile, clocks at zero, barostat on L_y, activity on."""
-        from .engine import MODE_SHEAR
-
         e = self.engine
         for b, (cfg, d) in enumerate(zip(self.configs, self.derived)):
             e.add_affine_profile(b, d.shear_rate)
@@ -230,7 +188,7 @@ class Simulation:
         e.reset_accumulators()
         self.started = True
         self.step_count = 0
-        self._observed_at = None
+        self._observed = None
 
     def set_flow(self, system: int, inertial_number: float | None = None,
                  activity: float | None = None):
@@ -254,7 +212,7 @@ class Simulation:
         for cfg, d in zip(self.configs, self.derived):
             per_strain = 1.0 / (d.shear_rate * self.dt)  # steps per unit strain
             r = cfg.run
-            tracks.append(_Track(
+            tracks.append(Track(
                 total_steps=int(math.ceil((strain or r.strain) * per_strain)),
                 obs_every=max(1, round(r.observable_interval * per_strain)),
                 frame_every=max(1, round(r.frame_interval * per_strain)),
@@ -295,6 +253,7 @@ class Simulation:
                 if not self.started:
                     self.start_shear()
                     self.tracks = self._make_tracks(strain)
+                    self.operations = [default_operations(t) for t in self.tracks]
                     for b, why in self.failures.items():   # failed in the preparation
                         self.tracks[b].done, self.tracks[b].failed = True, why
                 self._loop(progress, callback)
@@ -387,32 +346,7 @@ class Simulation:
 
     def save_checkpoint(self, path):
         """The whole state (engine fields, loop position, samples, run-file rows) to ``path``."""
-        tracks, arrays = [], []
-        for t in self.tracks:
-            keys, table = checkpoint.pack_samples(t.samples)
-            tracks.append(dict(total_steps=t.total_steps, obs_every=t.obs_every,
-                               frame_every=t.frame_every, kymo_every=t.kymo_every,
-                               last_acc_steps=t.last_acc_steps, done=t.done, failed=t.failed,
-                               has_last_acc=t.last_acc is not None, sample_keys=keys))
-            nb = self.engine.nbins
-            arrays.append(dict(
-                samples=table,
-                hist_x=np.array(t.hist_x, dtype=np.int64).reshape(-1, nb),
-                hist_v=np.array(t.hist_v, dtype=np.int64).reshape(-1, nb),
-                dz_hist=np.array(t.dz_hist, dtype=np.int64).reshape(-1, len(DZ_BINS) - 1),
-                last_acc=np.zeros(0) if t.last_acc is None else t.last_acc))
-        prep = getattr(self, "preparation_result", None)
-        host = dict(
-            prepared=self.prepared, started=self.started, step_count=self.step_count,
-            prep_done=self._prep_done, failures={str(b): m for b, m in self.failures.items()},
-            strain=self.engine.strain.to_numpy().tolist() if self.started else [0.0] * self.systems,
-            preparation_result=None if prep is None else {k: v.tolist() for k, v in prep.items()},
-            tracks=tracks,
-            rows=[None if w is None or w.f is None else w.rows() for w in self.writers],
-        )
-        checkpoint.write(path, dict(
-            host=host, configs=[c.to_toml() for c in self.configs], outputs=self.outputs,
-            engine=self.engine.snapshot(), tracks=arrays if self.tracks else [{}] * self.systems))
+        checkpoint.write(path, checkpoint.simulation_state(self))
 
     @classmethod
     def from_checkpoint(cls, path, threads: int | None = None) -> Simulation:
@@ -428,25 +362,8 @@ class Simulation:
             sim.engine.restore(state["engine"])
         except ValueError as exc:
             raise checkpoint.RunFileError(f"{path}: {exc}") from None
-        h = state["host"]
-        sim.prepared, sim.started = bool(h["prepared"]), bool(h["started"])
-        sim.step_count, sim._prep_done = int(h["step_count"]), int(h["prep_done"])
-        sim.failures = {int(b): m for b, m in h["failures"].items()}
-        if h["preparation_result"] is not None:
-            sim.preparation_result = {k: np.array(v) for k, v in h["preparation_result"].items()}
-        sim.tracks = []
-        for meta, arr in zip(h["tracks"], state["tracks"]):
-            t = _Track(total_steps=meta["total_steps"], obs_every=meta["obs_every"],
-                       frame_every=meta["frame_every"], kymo_every=meta["kymo_every"],
-                       last_acc_steps=meta["last_acc_steps"], done=meta["done"],
-                       failed=meta["failed"])
-            t.samples = checkpoint.unpack_samples(meta["sample_keys"], arr["samples"])
-            t.hist_x, t.hist_v = list(arr["hist_x"]), list(arr["hist_v"])
-            t.dz_hist = list(arr["dz_hist"])
-            t.last_acc = np.array(arr["last_acc"]) if meta["has_last_acc"] else None
-            sim.tracks.append(t)
-        sim.outputs = list(state["outputs"])
-        sim._resume_rows = [r or {} for r in h["rows"]]
+        checkpoint.restore_simulation(sim, state)
+        sim.operations = [default_operations(t) for t in sim.tracks]
         return sim
 
     def _loop(self, progress, callback):
@@ -463,31 +380,26 @@ class Simulation:
         if n == 0:
             for b in range(self.systems):
                 if not tracks[b].failed:
-                    self._sample(b, record=False)
-                    self._save_frame(b)
+                    self.operations[b][0].act(self, b, record=False)   # the sampler's start
+                    self.operations[b][1].act(self, b)                 # the first frame
         while n < longest and not all(t.done for t in tracks):
             nxt = longest
-            for t in tracks:
+            for t, ops in zip(tracks, self.operations):
                 if not t.done:
-                    for every in (t.obs_every, t.frame_every, t.kymo_every):
-                        nxt = min(nxt, (n // every + 1) * every)
-                    nxt = min(nxt, t.total_steps)
+                    nxt = min(nxt, t.total_steps, *(op.trigger.next(n) for op in ops))
             e.advance(nxt - n)
             n = nxt
             self.step_count = n
-            for b, t in enumerate(tracks):
+            for b, (t, ops) in enumerate(zip(tracks, self.operations)):
                 if t.done:
                     continue
-                if n % t.obs_every == 0 or n == t.total_steps:
-                    self._sample(b)
-                if n % t.frame_every == 0 or n == t.total_steps:
-                    self._save_frame(b)
-                if n % t.kymo_every == 0:
-                    self._save_kymograph(b)
+                for op in ops:
+                    if op.trigger(n) or (op.at_end and n == t.total_steps):
+                        op.act(self, b)
                 if n >= t.total_steps:
                     t.done = True
                     e.set_system(b, running=0)
-            self._check_health(stage="shear")
+            self.check_health(stage="shear")
             if callback is not None:
                 callback(self, n)
             self._checkpoint_due()
@@ -505,52 +417,6 @@ class Simulation:
             bar.close()
         self.wall_time = _time.perf_counter() - t0
 
-    # ------------------------------------------------------------------ observation
-    def _observe_all(self):
-        """One observe launch per sample step, shared by every system due at it."""
-        if getattr(self, "_observed_at", None) != self.step_count:
-            self.engine.observe()
-            self._hist_x = self.engine.hist_x.to_numpy()
-            self._hist_v = self.engine.hist_v.to_numpy()
-            self._dz = self.engine.delta_z.to_numpy()
-            self._acc = self.engine.acc.to_numpy()
-            self._acc_steps = self.engine.acc_steps.to_numpy()
-            self._clock = (self.engine.strain.to_numpy(), self.engine.time.to_numpy(),
-                           self.engine.steps.to_numpy())
-            self._observed_at = self.step_count
-
-    def _sample(self, b: int, record: bool = True):
-        """Interval averages since the last sample of system b (SPEC 6)."""
-        self._observe_all()
-        t = self.tracks[b]
-        acc, steps = self._acc[b], int(self._acc_steps[b])
-        if t.last_acc is None or not record:
-            t.last_acc, t.last_acc_steps = acc.copy(), steps
-            return
-        if steps == t.last_acc_steps:
-            return
-        mean = (acc - t.last_acc) / (steps - t.last_acc_steps)
-        t.last_acc, t.last_acc_steps = acc.copy(), steps
-        strain, time_, step = (c[b] for c in self._clock)
-        dz = self._dz[b]
-        dz_hist = np.histogram(dz, bins=DZ_BINS)[0]
-        sample = dict(strain=float(strain), time=float(time_),
-                      **observables.from_means(mean, self.configs[b].flow.pressure),
-                      **observables.orientation_sample(self._hist_x[b], self._hist_v[b]),
-                      frac_dz2=float(np.mean(np.abs(dz - 2.0) < DZ_NEAR_TWO)))
-        t.samples.append(sample)
-        t.hist_x.append(self._hist_x[b].copy())
-        t.hist_v.append(self._hist_v[b].copy())
-        t.dz_hist.append(dz_hist)
-        w = self.writers[b]
-        if w is not None:
-            obs = dict(sample)
-            obs.pop("time")
-            obs["orientation_histogram_x"] = self._hist_x[b]
-            obs["orientation_histogram_v"] = self._hist_v[b]
-            obs["delta_z_histogram"] = dz_hist
-            w.append_observables(int(step), float(time_), obs)
-
     def frame(self, b: int = 0) -> Frame:
         """The present state of system b as a plain-numpy :class:`Frame`."""
         e = self.engine
@@ -566,64 +432,11 @@ class Simulation:
             time=float(e.time[b]), strain=float(e.strain[b]), step=int(e.steps[b]),
         )
 
-    def _save_frame(self, b: int):
-        w = self.writers[b]
-        if w is None:
-            return
-        fr = self.frame(b)
-        e = self.engine
-        w.append_frame(fr.step, fr.time, fr.box, dict(
-            position=fr.position, velocity=fr.velocity, theta=fr.theta,
-            omega=e.omega.to_numpy()[b], delta_z=fr.delta_z,
-            contact_count=e.contacts.to_numpy()[b], sliding_count=e.sliding.to_numpy()[b]))
-
-    def _save_kymograph(self, b: int):
-        w = self.writers[b]
-        if w is None:
-            return
-        from .render.kymograph import kymograph_line
-
-        fr = self.frame(b)
-        line = kymograph_line(fr, self.configs[b].run.kymograph_width)
-        w.append_observables(fr.step, fr.time, {"kymograph": line.astype(np.float32)})
-
-    def _check_health(self, stage: str):
-        """Stop every system in trouble (see :meth:`_fail`); raise when none is left."""
-        from .engine import FLAG_CELL_OVERFLOW, FLAG_NEIGHBOUR_OVERFLOW, Q
-
-        e = self.engine
-        flags = e.flags.to_numpy()
-        inst = e.instant()
-        overlap = e.largest_overlap()
-        for b in range(self.systems):
-            if b in self.failures:
-                continue
-            if flags[b] & FLAG_NEIGHBOUR_OVERFLOW:
-                counts = e.nb_n.to_numpy()[b]
-                self._fail(b, stage, f"grain {int(np.argmax(counts))} has more than "
-                           f"engine.neighbour_capacity = {e.C} neighbours: raise it, or the packing "
-                           f"collapsed (time step too large?)")
-            elif flags[b] & FLAG_CELL_OVERFLOW:
-                self._fail(b, stage, "a neighbour cell overflowed: the packing collapsed "
-                           "(barostat runaway or time step too large?)")
-            elif not np.all(np.isfinite(inst[b])):
-                x, u = e.x.to_numpy()[b], e.u.to_numpy()[b]
-                bad = np.flatnonzero(~(np.isfinite(x).all(axis=1) & np.isfinite(u).all(axis=1)))
-                who = f"grain {bad[0]} has a non-finite position or velocity" if len(bad) else \
-                    "the stress or box became non-finite"
-                self._fail(b, stage, f"{who}: time step too large (run.time_step_fraction) "
-                           f"or unstable barostat (barostat.relaxation_time)")
-            elif overlap[b] > MAX_OVERLAP:
-                i, j, ov = self._worst_pair(b)
-                self._fail(b, stage, f"grains {i} and {j} overlap by {ov:.3g} d (largest so far "
-                           f"{overlap[b]:.3g} d > {MAX_OVERLAP} d): the grains are too soft or "
-                           f"the time step too large (contact.stiffness, run.time_step_fraction)")
-            elif not RUNAWAY_PHI[0] < inst[b, Q.area_fraction] < RUNAWAY_PHI[1]:
-                phi = inst[b, Q.area_fraction]
-                how = "exploded" if phi <= RUNAWAY_PHI[0] else "collapsed"
-                self._fail(b, stage, f"barostat runaway: the box {how} (area fraction {phi:.3g}, "
-                           f"L_x = {inst[b, Q.box_lx]:.4g}, L_y = {inst[b, Q.box_ly]:.4g}): "
-                           f"barostat.relaxation_time too short or the time step too large")
+    def check_health(self, stage: str):
+        """Stop every system in trouble (:func:`activegran.health.check`, :meth:`_fail`);
+        raise :class:`SimulationError` when none is left."""
+        for b, why in health.check(self.engine, skip=self.failures).items():
+            self._fail(b, stage, why)
         if len(self.failures) == self.systems:
             raise SimulationError(self.failures[min(self.failures)])
 
@@ -644,53 +457,17 @@ class Simulation:
         if w is not None and w.f is not None:
             w.set_status("failed", msg)
 
-    def _worst_pair(self, b: int) -> tuple[int, int, float]:
-        """The listed pair of system b that overlaps most now: (i, j, overlap [d])."""
-        e = self.engine
-        x, d = e.x.to_numpy()[b], e.diameter.to_numpy()[b]
-        nb, nn = e.nb.to_numpy()[b], e.nb_n.to_numpy()[b]
-        kk, mm = e.nb_k.to_numpy()[b].astype(float), e.nb_m.to_numpy()[b].astype(float)
-        used = np.arange(nb.shape[1])[None, :] < nn[:, None]
-        i = np.broadcast_to(np.arange(len(x))[:, None], nb.shape)[used]
-        j, kk, mm = nb[used], kk[used], mm[used]
-        if len(i) == 0:
-            return -1, -1, 0.0
-        dx = x[i, 0] - x[j, 0] - kk * float(e.offset[b]) - mm * float(e.lx[b])
-        dy = x[i, 1] - x[j, 1] - kk * float(e.ly[b])
-        ov = 0.5 * (d[i] + d[j]) - np.hypot(dx, dy)
-        k = int(np.nanargmax(ov)) if np.any(np.isfinite(ov)) else 0
-        return int(i[k]), int(j[k]), float(ov[k])
-
     # ------------------------------------------------------------------ summary
     def summary(self, b: int = 0) -> dict:
-        """Steady-state averages of system b after ``run.transient_strain`` (SPEC 6)."""
-        cfg = self.configs[b]
-        t = self.tracks[b]
-        keep = [k for k, s in enumerate(t.samples) if s["strain"] >= cfg.run.transient_strain]
-        blocks = cfg.run.error_blocks
-        out = dict(inertial_number=cfg.flow.inertial_number, activity=cfg.flow.activity)
-        for key in ("mu", "phi", "coordination", "sliding_fraction", "delta_z", "delta_sigma",
-                    "frac_dz2", "sigma_yy", "kinetic_yy", "mu_kinetic", "sigma_xx"):
-            out[key], out[key + "_err"] = stats.block_average(
-                [t.samples[k][key] for k in keep], blocks)
-        nb = self.engine.nbins
-        hists = {k: np.array([h[i] for i in keep]).reshape(-1, nb) for k, h in
-                 (("x", t.hist_x), ("v", t.hist_v))}
-        out.update(observables.orientation_summary(hists["x"], hists["v"],
-                                                   cfg.system.particles, blocks))
-        dzh = np.array([t.dz_hist[k] for k in keep]).sum(axis=0) if keep else np.zeros(len(DZ_BINS) - 1)
-        out["dz_hist"] = dzh
-        strains = [t.samples[k]["strain"] for k in keep]
-        out["strain_averaged"] = float(strains[-1] - cfg.run.transient_strain) if strains else 0.0
-        out["samples"] = len(keep)
-        out["steps"] = int(t.total_steps)
-        out["time_step"] = self.dt
-        out["shear_rate"] = self.derived[b].shear_rate
+        """Steady-state averages of system b after ``run.transient_strain``
+        (:func:`activegran.observables.steady_state`)."""
+        out = observables.steady_state(self.configs[b], self.tracks[b])
+        out.update(time_step=self.dt, shear_rate=self.derived[b].shear_rate)
         return out
 
 
 def _barostat_coefficient(cfg, derived) -> float:
-    """1/(K T_b) of dL_y/dt = L_y (sigma_yy - P)/(K T_b) (SPEC 4); 0 switches it off."""
+    """1/(K P T_b) of dL_y/dt = L_y (sigma_yy - P)/(K T_b) (docs/model.md 4); 0: off."""
     if not cfg.barostat.enabled:
         return 0.0
     return 1.0 / (cfg.barostat.modulus * cfg.flow.pressure * derived.barostat_time)

@@ -156,3 +156,24 @@ def derive(cfg) -> Derived:
         locostat_time=t_loc,
         cutoff=s.diameter_max,
     )
+
+
+def engine_settings(cfg, derived: Derived, max_box) -> dict:
+    """The keywords of ``activegran.engine.EngineParameters`` for a batch of systems like
+    ``cfg`` (their shared keys) whose boxes are at most ``max_box`` = (L_x, L_y)."""
+    return dict(
+        time_step=derived.time_step,
+        normal_stiffness=cfg.contact.stiffness,
+        tangential_stiffness=derived.tangential_stiffness,
+        friction=cfg.contact.friction,
+        damping_ratio=derived.damping_ratio,
+        pressure=cfg.flow.pressure,
+        skin=cfg.engine.skin,
+        max_diameter=cfg.system.diameter_max,
+        min_diameter=cfg.system.diameter_min,
+        max_box=tuple(max_box),
+        neighbour_capacity=cfg.engine.neighbour_capacity,
+        histogram_bins=cfg.engine.histogram_bins,
+        lever_arm=cfg.contact.lever_arm,
+        parallel=cfg.engine.parallel,
+    )

@@ -76,7 +76,7 @@ def steady_histogram(path) -> tuple:
 
     import numpy as np
 
-    from activegran.simulation import DZ_BINS
+    from activegran.operations import DZ_BINS
 
     transient = tomllib.loads(io.read_config_text(path))["run"]["transient_strain"]
     with io.open_run(path) as f:

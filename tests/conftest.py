@@ -11,7 +11,7 @@ from activegran import backend  # noqa: E402
 
 backend.init(arch="cpu")
 
-from activegran.engine import MODE_SHEAR, Engine  # noqa: E402
+from activegran.engine import MODE_SHEAR, Engine, EngineParameters  # noqa: E402
 from activegran.units import standard_damping_ratio  # noqa: E402
 
 
@@ -29,11 +29,11 @@ def make_engine(x, u, diameter, box, *, shear_rate=0.0, stiffness=1e4, restituti
     if dt is None:
         m_eff = mass.min() / 2
         dt = 0.02 * np.pi * np.sqrt(m_eff / stiffness)
-    e = Engine(systems, n, time_step=dt, normal_stiffness=stiffness,
-               tangential_stiffness=stiffness * stiffness_ratio, friction=friction,
-               damping_ratio=damping_ratio, pressure=pressure, skin=skin,
-               max_diameter=max(1.2, diameter.max()), min_diameter=min(0.8, diameter.min()),
-               max_box=max_box, neighbour_capacity=capacity, lever_arm=lever_arm)
+    e = Engine(systems, n, EngineParameters(
+        time_step=dt, normal_stiffness=stiffness, tangential_stiffness=stiffness * stiffness_ratio,
+        friction=friction, damping_ratio=damping_ratio, pressure=pressure, skin=skin,
+        max_diameter=max(1.2, diameter.max()), min_diameter=min(0.8, diameter.min()),
+        max_box=max_box, neighbour_capacity=capacity, lever_arm=lever_arm))
     fields = dict(x=x, u=np.asarray(u, float), diameter=diameter, mass=mass,
                   inertia=mass * diameter**2 / 8,
                   omega=np.zeros(n) if omega is None else np.asarray(omega, float),

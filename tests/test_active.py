@@ -71,7 +71,7 @@ def test_counter_rotating_disks_roll_without_slip():
     e = pressed_pair((w, -w))
     e0 = energy(e)
     e.step()
-    assert np.all(e.xi.to_numpy()[0] == 0.0) and np.all(e.torque.to_numpy()[0] == 0.0)
+    assert np.all(e.neighbours.xi.to_numpy()[0] == 0.0) and np.all(e.torque.to_numpy()[0] == 0.0)
     e.advance(400)
     assert e.contacts.to_numpy()[0].tolist() == [0, 0]   # they have separated
     np.testing.assert_array_equal(e.omega.to_numpy()[0], [w, -w])
@@ -87,7 +87,7 @@ def test_co_rotating_disks_slip_and_dissipate():
     e0, l0 = energy(e), angular_momentum(e)
     e.step()
     dt, arm = e.dt, 0.5 - 0.005
-    xi = e.xi.to_numpy()[0]
+    xi = e.neighbours.xi.to_numpy()[0]
     # the first increment of the history: v_t dt with v_t = -(w a + w a) (docs/model.md)
     assert xi[0, 0] == pytest.approx(-2 * w * arm * dt, rel=1e-3)
     assert np.all(e.torque.to_numpy()[0] < 0)   # opposes w > 0 on both disks
@@ -107,7 +107,7 @@ def test_disk_rolling_over_another_does_not_slip():
     for spin in (-v / arm, v / arm):
         e = pressed_pair((spin, 0.0), u=((v, 0.0), (0.0, 0.0)), along=(0.0, 1.0))
         e.step()
-        rows.append(abs(e.xi.to_numpy()[0, 0, 0]))
+        rows.append(abs(e.neighbours.xi.to_numpy()[0, 0, 0]))
     slipping = 2 * v * e.dt
     assert rows[1] == pytest.approx(slipping, rel=1e-3)
     assert rows[0] < 1e-3 * slipping

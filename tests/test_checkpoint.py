@@ -7,7 +7,7 @@ import h5py
 import numpy as np
 import pytest
 
-from activegran import checkpoint
+from activegran import checkpoint, io
 from activegran.config import load
 from activegran.simulation import Interrupted, Simulation
 
@@ -31,7 +31,7 @@ def series(path) -> dict:
             if isinstance(obj, h5py.Dataset) and not name.startswith("parameters"):
                 out[name] = obj[()]
         f.visititems(visit)
-        out["status"] = f.attrs["status"]
+        out["status"] = io.as_str(f.attrs["status"])
     return out
 
 
@@ -72,7 +72,7 @@ def test_signal_checkpoint_resume_is_bit_identical(reference, tmp_path, stop_at)
                 callback=_signal_at(int(stop_at * total)))
     assert ckpt.exists() and not ckpt.with_name(ckpt.name + ".tmp").exists()
     with h5py.File(outs[0], "r") as f:
-        assert f.attrs["status"] == "interrupted"
+        assert io.as_str(f.attrs["status"]) == "interrupted"
     resumed = Simulation.from_checkpoint(ckpt)
     assert resumed.step_count > 0
     summaries = resumed.run(checkpoint=ckpt)
@@ -103,7 +103,7 @@ def test_resume_after_a_crash_discards_rows_written_after_the_checkpoint(referen
     with pytest.raises(RuntimeError, match="simulated crash"):
         sim.run(outputs=outs, callback=crash)
     with h5py.File(outs[0], "r") as f:
-        assert f.attrs["status"] == "failed"
+        assert io.as_str(f.attrs["status"]) == "failed"
     Simulation.from_checkpoint(ckpt).run(checkpoint=ckpt)
     assert_same_files(outs[0], ref_dir / "a.h5")
     assert_same_files(outs[1], ref_dir / "b.h5")

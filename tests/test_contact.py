@@ -91,13 +91,13 @@ def test_sticking_history_survives_rebuild():
     for _ in range(10):
         e.step()
     assert e.sliding.to_numpy().sum() == 0 and e.contacts.to_numpy().sum() == 2
-    xi_before = e.xi.to_numpy()[0, :, 0].copy()
+    xi_before = e.neighbours.xi.to_numpy()[0, :, 0].copy()
     f_before = e.force.to_numpy()[0].copy()
     assert np.all(np.abs(xi_before) > 0)
-    rebuilds = int(e.rebuilds[0])
+    rebuilds = int(e.neighbours.rebuilds[0])
     e.refresh()  # forced neighbour rebuild, no motion
-    assert int(e.rebuilds[0]) == rebuilds + 1
-    np.testing.assert_array_equal(e.xi.to_numpy()[0, :, 0], xi_before)
+    assert int(e.neighbours.rebuilds[0]) == rebuilds + 1
+    np.testing.assert_array_equal(e.neighbours.xi.to_numpy()[0, :, 0], xi_before)
     # tangential force unchanged (the normal part changes by the damping velocity used)
     xr = e.x.to_numpy()[0]
     n = (xr[0] - xr[1]) / np.linalg.norm(xr[0] - xr[1])

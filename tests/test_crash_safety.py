@@ -11,6 +11,7 @@ import h5py
 import numpy as np
 import pytest
 
+from activegran import io
 from activegran.cli import main
 from activegran.config import load
 from activegran.io import frame_count, read_frame
@@ -71,7 +72,7 @@ def test_sigkill_at_random_moments_then_resume_is_bit_identical(reference, tmp_p
     while killed and kills < 2:      # killed fresh, then killed again after a resume
         kills += 1
         with h5py.File(out, "r") as f:                 # the killed file opens
-            assert f.attrs["status"] == "running"
+            assert io.as_str(f.attrs["status"]) == "running"
         if frame_count(out):                            # (none yet while preparing)
             assert np.all(np.isfinite(read_frame(out, -1).position))
         assert "resumable" in info(out, capsys)

@@ -24,7 +24,7 @@ for mode in sys.argv[2:]:   # the modes of one thread count share a process (one
     e = sim.engine
     assert e.parallel == mode
     np.savez(f"{sys.argv[1]}{mode}.npz", x=e.x.to_numpy(), u=e.u.to_numpy(), w=e.omega.to_numpy(),
-             xi=e.xi.to_numpy(), inst=e.inst.to_numpy())
+             xi=e.neighbours.xi.to_numpy(), inst=e.inst.to_numpy())
 """
 
 

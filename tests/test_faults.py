@@ -76,7 +76,7 @@ def test_one_system_that_blows_up_is_stopped_alone(tmp_path):
     assert why.startswith("system 1 (I = 0.1, A = 0) failed at step") and "\n" not in why
     assert any(w in why for w in ("overlap", "non-finite", "runaway", "overflow")), why
     with h5py.File(outs[1], "r") as f:
-        assert f.attrs["status"] == "failed" and f.attrs["failure"] == why
+        assert io.as_str(f.attrs["status"]) == "failed" and io.as_str(f.attrs["failure"]) == why
     alone = Simulation(good).run()[0]
     assert alone["mu"] == summaries[0]["mu"]          # the good one never noticed
     alone_file = tmp_path / "alone.h5"

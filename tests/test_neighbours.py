@@ -24,7 +24,7 @@ def brute_force(x, d, lx, ly, offset):
 
 
 def listed(e, b=0):
-    nb, cnt = e.nb.to_numpy()[b], e.nb_n.to_numpy()[b]
+    nb, cnt = e.neighbours.nb.to_numpy()[b], e.neighbours.nb_n.to_numpy()[b]
     return {(i, int(nb[i, k])) for i in range(len(cnt)) for k in range(cnt[i])}
 
 
@@ -46,18 +46,20 @@ def test_grid_equals_brute_force(lx, ly, frac, seed):
     got = listed(e)
     assert got == expected
     # the engine's lists are sorted by partner index and symmetric
-    nb, cnt = e.nb.to_numpy()[0], e.nb_n.to_numpy()[0]
+    nb, cnt = e.neighbours.nb.to_numpy()[0], e.neighbours.nb_n.to_numpy()[0]
     for i in range(N):
         assert list(nb[i, : cnt[i]]) == sorted(nb[i, : cnt[i]])
     assert all((j, i) in got for i, j in got)
-    # each slot's stored image gives the minimum-image displacement of its pair
-    kk, mm = e.nb_k.to_numpy()[0], e.nb_m.to_numpy()[0]
+    # each slot's stored image gives the minimum-image displacement of its pair (in the
+    # engine's wrapped positions and offset)
+    kk, mm = e.neighbours.nb_k.to_numpy()[0], e.neighbours.nb_m.to_numpy()[0]
+    xe, off = e.x.to_numpy()[0], float(e.offset[0])
     for i in range(N):
         for k in range(cnt[i]):
             j = nb[i, k]
-            dr = x[i] - x[j] - kk[i, k] * np.array([offset, ly]) - mm[i, k] * np.array([lx, 0.0])
-            np.testing.assert_allclose(dr, geometry.displacement(x[i], x[j], lx, ly, offset)[0],
-                                       atol=1e-12)
+            np.testing.assert_allclose(
+                geometry.image_displacement(xe[i], xe[j], kk[i, k], mm[i, k], lx, ly, off),
+                geometry.displacement(xe[i], xe[j], lx, ly, off)[0], atol=1e-12)
     # the crowded edges put pairs through the Lees-Edwards image into the engine's lists
     assert any(kk[i, k] != 0 for i in range(N) for k in range(cnt[i]))
 

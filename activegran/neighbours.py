@@ -1,0 +1,243 @@
+"""Verlet neighbour lists with a skin, built from a cell grid, under Lees-Edwards shear
+(docs/model.md section 4).
+
+One :class:`NeighbourList` serves the B systems of an :class:`~activegran.engine.Engine`
+(it reads the engine's positions, diameters and boxes).  Its phases, called from the
+engine's step (engine phases 3-5):
+
+* :meth:`decide` (per system): rebuild when the skin may be used up: the largest non-affine
+  displacement since the last build, plus the strain and the box rescaling acting over the
+  list reach; at a rebuild the Lees-Edwards offset is brought back into ``[-L_x/2, L_x/2)``
+  and the cell grid is sized to the box;
+* :meth:`bin` (per grain, rebuilding systems): Lees-Edwards wrap of the grain (position shift
+  and velocity jump), then its cell;
+* :meth:`build` (per grain, rebuilding systems): the grain's list from the 3 x 3 cells around
+  it (the rows across the sheared edge looked up at the shifted ``x``), sorted by partner
+  index, each slot storing the image ``(k, m)`` of its partner, and the tangential history of
+  pairs that stay listed carried over.
+
+Between builds, :meth:`pair` gives ``r_ij`` through the stored image: exactly ``-r_ji`` from
+the other side, so each pair is evaluated identically from both sides.
+"""
+
+import math
+
+import taichi as ti
+
+from .geometry import taichi_funcs
+
+FLAG_NEIGHBOUR_OVERFLOW = 1
+FLAG_CELL_OVERFLOW = 2
+
+
+@ti.data_oriented
+class NeighbourList:
+    """Cells, Verlet lists (``capacity`` slots a grain), stored images and tangential
+    histories of ``engine``'s B x N grains; ``per_system`` allocates a per-system field in
+    the engine's per-system record."""
+
+    def __init__(self, engine, *, capacity: int, skin: float, max_diameter: float,
+                 min_diameter: float, max_box, per_system):
+        B, N = engine.B, engine.N
+        self.e = engine
+        self.C = int(capacity)
+        self.skin = float(skin)
+        self.cell_width_min = float(max_diameter + skin)
+        # static cell grid: at most cap_x * cap_y cells per system, each with cell_cap slots
+        # (rounded up to a multiple of 4 so that similar systems share compiled kernels)
+        self.cap_x = 4 * ((max(1, int(max_box[0] / self.cell_width_min)) + 3) // 4)
+        self.cap_y = 4 * ((max(1, int(max_box[1] / self.cell_width_min)) + 3) // 4)
+        self.cells = self.cap_x * self.cap_y
+        w = 1.5 * self.cell_width_min
+        self.cell_cap = int(0.907 * (w + min_diameter) ** 2 / (math.pi * min_diameter**2 / 4)) + 4
+        for what, size in (("systems x particles x engine.neighbour_capacity", B * N * self.C),
+                           ("systems x neighbour cells x cell slots", B * self.cells * self.cell_cap)):
+            if size > 2**31 - 1:
+                raise ValueError(f"{what} = {size:.3g} is above 2^31 - 1 (Taichi fields have 32-bit "
+                                 f"indices): run fewer systems per batch or fewer grains")
+        f64, i32, i8 = ti.f64, ti.i32, ti.i8
+        self.disp = ti.Vector.field(2, f64, shape=(B, N))     # since the last build
+        # one row per grain: partners, the image of each (r_ij = r_i - r_j - k (offset, L_y)
+        # - m (L_x, 0)) and the tangential history; *_new: the row being built
+        self.nb = ti.field(i32, shape=(B, N, self.C))
+        self.nb_n = ti.field(i32, shape=(B, N))
+        self.xi = ti.field(f64, shape=(B, N, self.C))
+        self.nb_new = ti.field(i32, shape=(B, N, self.C))
+        self.nb_k = ti.field(i8, shape=(B, N, self.C))
+        self.nb_m = ti.field(i8, shape=(B, N, self.C))
+        self.nb_k_new = ti.field(i8, shape=(B, N, self.C))
+        self.nb_m_new = ti.field(i8, shape=(B, N, self.C))
+        self.xi_new = ti.field(f64, shape=(B, N, self.C))
+        self.cell_n = ti.field(i32, shape=(B, self.cells))
+        self.cell_p = ti.field(i32, shape=(B, self.cells, self.cell_cap))
+        self.need_rebuild = per_system(i32)
+        self.rebuilds = per_system(ti.i64)
+        self.build_strain = per_system(f64)
+        self.build_lx = per_system(f64)
+        self.build_ly = per_system(f64)
+        self.ncx = per_system(i32)
+        self.ncy = per_system(i32)
+        self.max_disp2 = per_system(f64)    # largest |disp|^2 since the build
+        self._geo = taichi_funcs()
+
+    def fields(self) -> dict:
+        from taichi.lang.field import Field
+
+        return {k: v for k, v in vars(self).items() if isinstance(v, Field)}
+
+    @ti.func
+    def moved(self, b, i, d):
+        """Grain i of system b has moved by d (non-affine) since the last build in total."""
+        self.disp[b, i] = d
+        d2 = d.norm_sqr()
+        if d2 > self.max_disp2[b]:
+            ti.atomic_max(self.max_disp2[b], d2)
+
+    @ti.func
+    def decide(self, b, force_rebuild: ti.template()):
+        """Engine phase 3 of system b: skin criterion, offset wrap, grid shape, bin reset."""
+        e = self.e
+        self.need_rebuild[b] = 0
+        if e.running[b]:
+            dmax = self.max_disp2[b]
+            # A pair's separation changes by at most the two non-affine displacements
+            # plus the affine strain and box rescaling acting over the pair distance
+            # (bounded by twice the list reach).
+            reach2 = 2.0 * self.cell_width_min
+            moved = (
+                2.0 * ti.sqrt(dmax)
+                + reach2 * ti.abs(e.strain[b] - self.build_strain[b])
+                + reach2 * ti.abs(ti.log(e.lx[b] / self.build_lx[b]))
+                + reach2 * ti.abs(ti.log(e.ly[b] / self.build_ly[b]))
+            )
+            if ti.static(force_rebuild) or moved > self.skin:
+                self.need_rebuild[b] = 1
+                self.max_disp2[b] = 0.0
+                e.offset[b] = self._geo.wrap_offset(e.offset[b], e.lx[b])
+                self.rebuilds[b] += 1
+                self.build_strain[b] = e.strain[b]
+                self.build_lx[b] = e.lx[b]
+                self.build_ly[b] = e.ly[b]
+                nx = ti.cast(e.lx[b] / self.cell_width_min, ti.i32)
+                ny = ti.cast(e.ly[b] / self.cell_width_min, ti.i32)
+                self.ncx[b] = ti.max(1, ti.min(self.cap_x, nx))
+                self.ncy[b] = ti.max(1, ti.min(self.cap_y, ny))
+                for c in range(self.ncx[b] * self.ncy[b]):
+                    self.cell_n[b, c] = 0
+
+    @ti.func
+    def _cell_of(self, b, r):
+        e = self.e
+        cx = ti.cast(ti.floor((r[0] / e.lx[b] + 0.5) * self.ncx[b]), ti.i32)
+        cy = ti.cast(ti.floor((r[1] / e.ly[b] + 0.5) * self.ncy[b]), ti.i32)
+        cx = ti.min(ti.max(cx, 0), self.ncx[b] - 1)
+        cy = ti.min(ti.max(cy, 0), self.ncy[b] - 1)
+        return cx, cy
+
+    @ti.func
+    def bin(self, b, i):
+        """Engine phase 4 of grain i: wrap (the Lees-Edwards jump), then its cell (slot order
+        is irrelevant: lists get sorted)."""
+        e = self.e
+        if self.need_rebuild[b]:
+            r, k = self._geo.wrap(e.x[b, i], e.lx[b], e.ly[b], e.offset[b])
+            jump = ti.Vector([k * e.shear_rate[b] * e.ly[b], 0.0])
+            e.x[b, i] = r
+            e.u[b, i] -= jump
+            e.uh[b, i] -= jump
+            e.up[b, i] -= jump
+            cx, cy = self._cell_of(b, r)
+            c = cy * self.ncx[b] + cx
+            slot = ti.atomic_add(self.cell_n[b, c], 1)
+            if slot < self.cell_cap:
+                self.cell_p[b, c, slot] = i
+            else:
+                ti.atomic_or(e.flags[b], FLAG_CELL_OVERFLOW)
+            self.disp[b, i] = ti.Vector([0.0, 0.0])
+
+    @ti.func
+    def _consider(self, b, i, j):
+        """Insert j into i's new list if within (d_i + d_j)/2 + skin, keeping it sorted."""
+        e = self.e
+        if j != i:
+            ri, rj = e.x[b, i], e.x[b, j]
+            dr, k = self._geo.displacement(ri, rj, e.lx[b], e.ly[b], e.offset[b])
+            reach = 0.5 * (e.diameter[b, i] + e.diameter[b, j]) + self.skin
+            if dr.norm_sqr() < reach * reach:
+                n = self.nb_n[b, i]
+                if n < self.C:
+                    m = ti.round((ri[0] - rj[0] - k * e.offset[b] - dr[0]) / e.lx[b])
+                    pos = n
+                    while pos > 0 and self.nb_new[b, i, pos - 1] > j:
+                        self.nb_new[b, i, pos] = self.nb_new[b, i, pos - 1]
+                        self.nb_k_new[b, i, pos] = self.nb_k_new[b, i, pos - 1]
+                        self.nb_m_new[b, i, pos] = self.nb_m_new[b, i, pos - 1]
+                        pos -= 1
+                    self.nb_new[b, i, pos] = j
+                    self.nb_k_new[b, i, pos] = ti.cast(k, ti.i8)
+                    self.nb_m_new[b, i, pos] = ti.cast(m, ti.i8)
+                    self.nb_n[b, i] = n + 1
+                else:
+                    ti.atomic_or(e.flags[b], FLAG_NEIGHBOUR_OVERFLOW)
+
+    @ti.func
+    def pair(self, b, i, k, ri):
+        """Partner j of slot k of grain i, r_ij through the stored image, and the image row."""
+        e = self.e
+        j = self.nb[b, i, k]
+        kk = ti.cast(self.nb_k[b, i, k], ti.f64)
+        mm = ti.cast(self.nb_m[b, i, k], ti.f64)
+        dr = self._geo.image_displacement(ri, e.x[b, j], kk, mm, e.lx[b], e.ly[b], e.offset[b])
+        return j, dr, kk
+
+    @ti.func
+    def build(self, b, i):
+        """Engine phase 5 of grain i: its Verlet list from the cells, history carried over."""
+        e = self.e
+        if self.need_rebuild[b]:
+            old_n = self.nb_n[b, i]
+            self.nb_n[b, i] = 0
+            ncx, ncy = self.ncx[b], self.ncy[b]
+            lx, off = e.lx[b], e.offset[b]
+            ri = e.x[b, i]
+            cwx = lx / ncx
+            _, cy = self._cell_of(b, ri)
+            reach = self.cell_width_min
+            small = ncx < 3 or ncy < 3   # small cell: every cell once (the minimum image
+            rows = 3                     # picks the image); otherwise the 3 rows around i
+            if small:
+                rows = ncy
+            for r in range(rows):
+                row = r
+                c_lo, c_hi = 0, ncx - 1
+                if not small:
+                    row = cy + r - 1
+                    xq = ri[0]
+                    if row < 0:  # partners at the top, seen through the image below
+                        row += ncy
+                        xq += off
+                    elif row >= ncy:  # partners at the bottom, seen through the image above
+                        row -= ncy
+                        xq -= off
+                    c_lo = ti.cast(ti.floor((xq - reach + 0.5 * lx) / cwx), ti.i32)
+                    c_hi = ti.cast(ti.floor((xq + reach + 0.5 * lx) / cwx), ti.i32)
+                for cc in range(c_lo, c_hi + 1):
+                    col = cc % ncx
+                    if col < 0:
+                        col += ncx
+                    c = row * ncx + col
+                    for s in range(ti.min(self.cell_n[b, c], self.cell_cap)):
+                        self._consider(b, i, self.cell_p[b, c, s])
+            # carry the tangential history of pairs that stay listed
+            for k in range(self.nb_n[b, i]):
+                j = self.nb_new[b, i, k]
+                h = 0.0
+                for m in range(old_n):
+                    if self.nb[b, i, m] == j:
+                        h = self.xi[b, i, m]
+                self.xi_new[b, i, k] = h
+            for k in range(self.nb_n[b, i]):
+                self.nb[b, i, k] = self.nb_new[b, i, k]
+                self.nb_k[b, i, k] = self.nb_k_new[b, i, k]
+                self.nb_m[b, i, k] = self.nb_m_new[b, i, k]
+                self.xi[b, i, k] = self.xi_new[b, i, k]

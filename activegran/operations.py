@@ -1,0 +1,160 @@
+"""What a run does between steps: samplers and writers fired by triggers (after HOOMD's
+``trigger.Periodic`` and its writers).
+
+Each system of a :class:`~activegran.simulation.Simulation` has a list of operations
+(``sim.operations[b]``); after the steps that reach a step number its trigger fires at, the
+Simulation calls ``operation.act(sim, b)`` in list order, and operations with ``at_end`` also
+act at the system's last step.  The default list, made from the run's intervals
+(``run.observable_interval``, ``run.frame_interval``, ``run.kymograph_interval`` in strain):
+
+1. :class:`Sampler`: the average of every step since the last sample (docs/model.md 6),
+   kept for the summary and appended to the run file;
+2. :class:`FrameWriter`: a frame (positions, velocities, angles, per-grain delta_Z, ...);
+3. :class:`KymographWriter`: the colour line along y = 0 (not at the end).
+
+An operation of one's own is an object with ``trigger``, ``at_end`` and ``act(sim, b)``
+appended to ``sim.operations[b]`` after the run has started (a checkpoint keeps only the
+default ones).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from . import observables
+
+DZ_BINS = np.linspace(-3.0, 3.0, 25)   # per-grain delta_Z histogram (docs/model.md 6)
+DZ_NEAR_TWO = 0.25                      # |delta_Z_i - 2| below this counts as "near 2"
+
+
+@dataclass
+class Track:
+    """Per-system bookkeeping on the host: the run's length and intervals [steps], the
+    samples and histograms so far, where the running sums stood at the last sample."""
+
+    total_steps: int
+    obs_every: int
+    frame_every: int
+    kymo_every: int
+    samples: list = field(default_factory=list)
+    hist_x: list = field(default_factory=list)
+    hist_v: list = field(default_factory=list)
+    dz_hist: list = field(default_factory=list)
+    last_acc: np.ndarray | None = None
+    last_acc_steps: int = 0
+    done: bool = False
+    failed: str | None = None
+
+
+@dataclass(frozen=True)
+class Periodic:
+    """Fires at every multiple of ``every`` steps."""
+
+    every: int
+
+    def __call__(self, step: int) -> bool:
+        return step % self.every == 0
+
+    def next(self, step: int) -> int:
+        """The first step after ``step`` it fires at."""
+        return (step // self.every + 1) * self.every
+
+
+@dataclass
+class Sampler:
+    """Interval averages of the engine's per-step observables, the orientation histograms
+    and the per-grain delta_Z histogram of the sample step (docs/model.md 6)."""
+
+    trigger: Periodic
+    at_end: bool = True
+
+    def act(self, sim, b: int, record: bool = True):
+        view = observe(sim)
+        t = sim.tracks[b]
+        acc, steps = view["acc"][b], int(view["acc_steps"][b])
+        if t.last_acc is None or not record:
+            t.last_acc, t.last_acc_steps = acc.copy(), steps
+            return
+        if steps == t.last_acc_steps:
+            return
+        mean = (acc - t.last_acc) / (steps - t.last_acc_steps)
+        t.last_acc, t.last_acc_steps = acc.copy(), steps
+        strain, time_, step = (c[b] for c in view["clock"])
+        hist_x, hist_v, dz = view["hist_x"][b], view["hist_v"][b], view["delta_z"][b]
+        dz_hist = np.histogram(dz, bins=DZ_BINS)[0]
+        sample = dict(strain=float(strain), time=float(time_),
+                      **observables.from_means(mean, sim.configs[b].flow.pressure),
+                      **observables.orientation_sample(hist_x, hist_v),
+                      frac_dz2=float(np.mean(np.abs(dz - 2.0) < DZ_NEAR_TWO)))
+        t.samples.append(sample)
+        t.hist_x.append(hist_x.copy())
+        t.hist_v.append(hist_v.copy())
+        t.dz_hist.append(dz_hist)
+        w = sim.writers[b]
+        if w is not None:
+            obs = dict(sample)
+            obs.pop("time")
+            obs["orientation_histogram_x"] = hist_x
+            obs["orientation_histogram_v"] = hist_v
+            obs["delta_z_histogram"] = dz_hist
+            w.append_observables(int(step), float(time_), obs)
+
+
+@dataclass
+class FrameWriter:
+    """A frame of system b into its run file."""
+
+    trigger: Periodic
+    at_end: bool = True
+
+    def act(self, sim, b: int):
+        w = sim.writers[b]
+        if w is None:
+            return
+        fr = sim.frame(b)
+        e = sim.engine
+        w.append_frame(fr.step, fr.time, fr.box, dict(
+            position=fr.position, velocity=fr.velocity, theta=fr.theta,
+            omega=e.omega.to_numpy()[b], delta_z=fr.delta_z,
+            contact_count=e.contacts.to_numpy()[b], sliding_count=e.sliding.to_numpy()[b]))
+
+
+@dataclass
+class KymographWriter:
+    """The colour line y = 0 of system b (``run.kymograph_width`` samples) into its file."""
+
+    trigger: Periodic
+    at_end: bool = False
+
+    def act(self, sim, b: int):
+        w = sim.writers[b]
+        if w is None:
+            return
+        from .render.kymograph import kymograph_line
+
+        fr = sim.frame(b)
+        line = kymograph_line(fr, sim.configs[b].run.kymograph_width)
+        w.append_observables(fr.step, fr.time, {"kymograph": line.astype(np.float32)})
+
+
+def default_operations(track) -> list:
+    """Sampler, frame writer, kymograph writer at a system's intervals [steps]."""
+    return [Sampler(Periodic(track.obs_every)), FrameWriter(Periodic(track.frame_every)),
+            KymographWriter(Periodic(track.kymo_every))]
+
+
+def observe(sim) -> dict:
+    """What the operations of one step read from the engine: one observe launch and one copy
+    of each field per step, shared by every system due at it."""
+    cached = getattr(sim, "_observed", None)
+    if cached is not None and cached["at"] == sim.step_count:
+        return cached
+    e = sim.engine
+    e.observe()
+    sim._observed = dict(
+        at=sim.step_count, hist_x=e.hist_x.to_numpy(), hist_v=e.hist_v.to_numpy(),
+        delta_z=e.delta_z.to_numpy(), acc=e.acc.to_numpy(), acc_steps=e.acc_steps.to_numpy(),
+        clock=(e.strain.to_numpy(), e.time.to_numpy(), e.steps.to_numpy()))
+    return sim._observed
