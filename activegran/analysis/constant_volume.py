@@ -14,20 +14,16 @@ from __future__ import annotations
 
 import numpy as np
 
-from activegran.analysis.fits import (
-    FitResult,
-    Table,
+from activegran.analysis.fitting import FitResult, fit_line, line_root
+from activegran.analysis.plotting import (
     axes_or_new,
-    by_activity,
     colour_scale,
-    column,
     error_bars,
-    fit_line,
     format_pm,
     legend,
-    line_root,
     note_on_axes,
 )
+from activegran.analysis.tables import Table, by_activity, column
 
 _NAN = float("nan")
 
