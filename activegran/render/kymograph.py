@@ -19,7 +19,7 @@ import numpy as np
 
 from activegran.frame import Frame
 from activegran.render import colormap
-from activegran.render.raster import check_frame, periodic_images
+from activegran.render.layout import check_frame, periodic_images
 
 
 def sample_positions(lx: float, width: int) -> np.ndarray:

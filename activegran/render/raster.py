@@ -18,241 +18,36 @@ that no disk reaches has exactly the background colour.
 
 Taichi is imported and started (through :func:`activegran.backend.init`) only
 when a :class:`SnapshotRenderer` is created, so this module imports without it.
+
+The pieces live beside this module (their names are importable from here too):
+:mod:`~activegran.render.raster_kernel` (the Taichi kernel and its palette slots),
+:mod:`~activegran.render.layout` (frame checks, periodic copies, :class:`CellLayout`),
+:mod:`~activegran.render.style` (line colours, :func:`font`).
 """
 
 import math
-from dataclasses import dataclass
-from functools import cache, lru_cache
 from pathlib import Path
 
 import numpy as np
 
-from activegran import geometry
 from activegran.frame import Box, Frame
 from activegran.render import colormap
+from activegran.render.layout import CellLayout, check_frame, periodic_images
+from activegran.render.raster_kernel import _ARROW, _BACKGROUND, _EDGE, _NAN, _OUTLINE, _raster_core
+from activegran.render.style import ARROW_COLOUR, EDGE_COLOUR, OUTLINE_COLOUR, TEXT_COLOUR, font
 
-EDGE_COLOUR = (60, 60, 60)
-ARROW_COLOUR = (15, 15, 15)
-OUTLINE_COLOUR = (40, 40, 40)
-TEXT_COLOUR = (20, 20, 20)
-
-# Palette slots of the kernel (one small field, filled once).
-_BACKGROUND, _NAN, _EDGE, _ARROW, _OUTLINE = range(5)
-
-
-def font(size: int):
-    """A TrueType font of ``size`` px: matplotlib's DejaVu Sans (has "δ"), else Pillow's."""
-    try:
-        from PIL import ImageFont
-    except ImportError as exc:
-        raise RuntimeError("Pillow is needed to draw text: pip install pillow") from exc
-    return _font_cached(int(size), ImageFont)
-
-
-@lru_cache(maxsize=32)
-def _font_cached(size, image_font):
-    try:
-        import matplotlib
-
-        return image_font.truetype(
-            str(Path(matplotlib.get_data_path()) / "fonts" / "ttf" / "DejaVuSans.ttf"), size
-        )
-    except (ImportError, OSError):
-        return image_font.load_default(size=size)
-
-
-def check_frame(frame: Frame, need_theta: bool = False) -> None:
-    """One-line ValueError if the frame's arrays do not fit together."""
-    n = frame.position.shape[0]
-    if frame.position.ndim != 2 or frame.position.shape[1] != 2:
-        raise ValueError(f"frame.position must have shape (N, 2), got {frame.position.shape}")
-    for name in ("diameter", "delta_z") + (("theta",) if need_theta else ()):
-        values = getattr(frame, name)
-        if values is None:
-            need = "orientation arrows need the body angle" if name == "theta" else "it is required"
-            raise ValueError(f"frame.{name} is None: {need}")
-        if np.shape(values) != (n,):
-            raise ValueError(f"frame.{name} must have shape ({n},), got {np.shape(values)}")
-    if not (frame.box.lx > 0 and frame.box.ly > 0):
-        raise ValueError(f"box lengths must be positive, got lx={frame.box.lx}, ly={frame.box.ly}")
-
-
-def periodic_images(position, reach, box: Box):
-    """Copies of each disk that reach into the cell (docs/model.md section 4, Lees-Edwards).
-
-    position (N, 2) [d]; reach (N,) [d]: how far from its centre a disk matters.
-    A disk near the bottom has a copy in the row above at ``(x + offset, y + Ly)``,
-    one near the top a copy below at ``(x - offset, y - Ly)``; every copy is wrapped
-    into ``[-Lx/2, Lx/2)`` in x, and one near the left/right edge gets a copy at
-    ``x +- Lx``.  A copy is kept when its square of half-side ``reach`` meets the cell.
-    Returns (centre (M, 2), source (M,) int64), ordered by source grain index.
-    """
-    lx, ly, offset = box.lx, box.ly, box.offset
-    wrapped, _ = geometry.wrap(np.asarray(position, dtype=float), None, lx, ly, offset, 0.0)
-    reach = np.broadcast_to(np.asarray(reach, dtype=float), wrapped.shape[:1])
-    index = np.arange(wrapped.shape[0])
-    below = np.flatnonzero(wrapped[:, 1] < -0.5 * ly + reach)  # copy in the row above
-    above = np.flatnonzero(wrapped[:, 1] >= 0.5 * ly - reach)  # copy in the row below
-    source = np.concatenate([index, below, above])
-    row = np.concatenate([np.zeros(index.size), np.ones(below.size), -np.ones(above.size)])
-    x = wrapped[source, 0] + row * offset
-    x -= lx * np.floor((x + 0.5 * lx) / lx)
-    y = wrapped[source, 1] + row * ly
-    keep = np.abs(y) < 0.5 * ly + reach[source]
-    source, x, y = source[keep], x[keep], y[keep]
-    left = np.flatnonzero(x < -0.5 * lx + reach[source])  # copy at x + Lx
-    right = np.flatnonzero(x >= 0.5 * lx - reach[source])  # copy at x - Lx
-    centre = np.empty((source.size + left.size + right.size, 2))
-    centre[:, 0] = np.concatenate([x, x[left] + lx, x[right] - lx])
-    centre[:, 1] = np.concatenate([y, y[left], y[right]])
-    source = np.concatenate([source, source[left], source[right]])
-    order = np.argsort(source, kind="stable")
-    return centre[order], source[order]
-
-
-@dataclass(frozen=True)
-class CellLayout:
-    """Where the cell lies in the picture.
-
-    Pixel coordinates ``(col, row) = (left, top) + scale * (x + Lx/2, Ly/2 - y)``;
-    pixel ``(row, col)`` covers ``[col, col+1) x [row, row+1)``.
-    """
-
-    left: float
-    top: float
-    scale: float
-    lx: float
-    ly: float
-
-    @property
-    def right(self) -> float:
-        return self.left + self.lx * self.scale
-
-    @property
-    def bottom(self) -> float:
-        return self.top + self.ly * self.scale
-
-    def to_pixel(self, points) -> np.ndarray:
-        """Continuous pixel coordinates (col, row) of world points (..., 2) [d]."""
-        points = np.asarray(points, dtype=float)
-        col = self.left + (points[..., 0] + 0.5 * self.lx) * self.scale
-        row = self.top + (0.5 * self.ly - points[..., 1]) * self.scale
-        return np.stack([col, row], axis=-1)
-
-    def pixel_index(self, point) -> tuple[int, int]:
-        """(row, col) of the pixel containing the world point (x, y) [d]."""
-        col, row = self.to_pixel(point)
-        return int(math.floor(row)), int(math.floor(col))
-
-
-@cache
-def _raster_core_class():
-    """Build the Taichi class once per process (after :func:`backend.init`)."""
-    from activegran import backend
-
-    ti = backend.init(backend.current_arch() or "cpu")
-
-    vec2 = ti.types.vector(2, ti.f64)
-
-    @ti.func
-    def segment_distance(p, a, b):
-        ab = b - a
-        t = ti.math.clamp((p - a).dot(ab) / ti.max(ab.dot(ab), 1e-12), 0.0, 1.0)
-        return (p - a - t * ab).norm()
-
-    @ti.func
-    def arrow_distance(p, c, u, r):
-        # Shaft from the centre c along e_i (unit u, in pixels), then a two-stroke head.
-        tip = c + 0.75 * r * u
-        back = 0.264 * r * u
-        side = 0.144 * r * vec2(-u.y, u.x)
-        shaft = segment_distance(p, c, tip)
-        left = segment_distance(p, tip, tip - back + side)
-        right = segment_distance(p, tip, tip - back - side)
-        return ti.min(shaft, left, right)
-
-    @ti.data_oriented
-    class RasterCore:
-        """The LUT and palette fields; one kernel writes the cell panel of a picture."""
-
-        def __init__(self, lut: np.ndarray, palette: np.ndarray):
-            self.lut = ti.Vector.field(3, dtype=ti.f64, shape=lut.shape[0])
-            self.palette = ti.Vector.field(3, dtype=ti.f64, shape=palette.shape[0])
-            self.lut.from_numpy(lut.astype(np.float64))
-            self.palette.from_numpy(palette.astype(np.float64))
-
-        @ti.kernel
-        def rasterise(
-            self,
-            picture: ti.types.ndarray(dtype=ti.u8, ndim=3),
-            centre: ti.types.ndarray(dtype=ti.f32, ndim=2),
-            radius: ti.types.ndarray(dtype=ti.f32, ndim=1),
-            colour_index: ti.types.ndarray(dtype=ti.i32, ndim=1),
-            direction: ti.types.ndarray(dtype=ti.f32, ndim=2),
-            tile_start: ti.types.ndarray(dtype=ti.i32, ndim=1),
-            tile_entry: ti.types.ndarray(dtype=ti.i32, ndim=1),
-            panel_width: ti.i32,
-            tile_size: ti.i32,
-            tiles_x: ti.i32,
-            cell_left: ti.f32,
-            cell_top: ti.f32,
-            cell_right: ti.f32,
-            cell_bottom: ti.f32,
-            outline_width: ti.f32,
-            edge_width: ti.f32,
-            arrows: ti.i32,
-        ):
-            # Rows in parallel, columns in order: cheaper than a flat pixel loop on CPUs.
-            for row in range(picture.shape[0]):
-                for col in range(panel_width):
-                    p = vec2(col + 0.5, row + 0.5)
-                    colour = self.palette[_BACKGROUND]
-                    if cell_left <= p.x < cell_right and cell_top <= p.y < cell_bottom:
-                        tile = (row // tile_size) * tiles_x + col // tile_size
-                        for k in range(tile_start[tile], tile_start[tile + 1]):
-                            e = tile_entry[k]
-                            c = vec2(centre[e, 0], centre[e, 1])
-                            r = radius[e]
-                            offset = p - c
-                            squared = offset.dot(offset)
-                            if squared < (r + 0.5) * (r + 0.5):
-                                distance = ti.sqrt(squared)
-                                coverage = ti.math.clamp(r + 0.5 - distance, 0.0, 1.0)
-                                fill = self.palette[_NAN]
-                                if colour_index[e] >= 0:
-                                    fill = self.lut[colour_index[e]]
-                                if edge_width > 0.0:
-                                    inner = r - ti.min(edge_width, 0.2 * r)
-                                    ring = ti.math.clamp(distance - inner + 0.5, 0.0, 1.0)
-                                    fill = fill * (1.0 - ring) + self.palette[_EDGE] * ring
-                                if arrows != 0:
-                                    u = vec2(direction[e, 0], direction[e, 1])
-                                    a = ti.math.clamp(
-                                        ti.max(0.5, 0.06 * r) + 0.5 - arrow_distance(p, c, u, r),
-                                        0.0,
-                                        1.0,
-                                    )
-                                    fill = fill * (1.0 - a) + self.palette[_ARROW] * a
-                                colour = colour * (1.0 - coverage) + fill * coverage
-                    elif (
-                        cell_left - outline_width <= p.x < cell_right + outline_width
-                        and cell_top - outline_width <= p.y < cell_bottom + outline_width
-                    ):
-                        colour = self.palette[_OUTLINE]
-                    colour = ti.math.clamp(ti.round(colour), 0.0, 255.0)
-                    for channel in ti.static(range(3)):
-                        picture[row, col, channel] = ti.cast(colour[channel], ti.u8)
-
-    return RasterCore
-
-
-@cache
-def _raster_core(colormap_name: str, palette: tuple):
-    """One core (LUT field sampled once, compiled kernel) per colour map and palette.
-
-    Renderers that differ only in size, scale or arrows share it, so they compile once.
-    """
-    return _raster_core_class()(colormap.lut(colormap_name), np.asarray(palette, dtype=float))
+__all__ = [
+    "ARROW_COLOUR",
+    "EDGE_COLOUR",
+    "OUTLINE_COLOUR",
+    "TEXT_COLOUR",
+    "CellLayout",
+    "SnapshotRenderer",
+    "check_frame",
+    "font",
+    "periodic_images",
+    "render_snapshot",
+]
 
 
 class SnapshotRenderer:
