@@ -3,13 +3,7 @@
 The input is the sweep index: a mapping of column name to a 1-D numpy array, one
 row per simulated ``(I, A)`` point (see :func:`activegran.analysis.report.load_index`).
 
-Fitting convention, used by every fit here: weighted least squares with 1-sigma
-errors taken from the covariance (``absolute_sigma=True``) when every point of a
-series has a finite, positive error bar, and then a reduced chi^2 is reported.
-When any error bar of a series is missing (NaN or <= 0) the fit is unweighted, its
-covariance is scaled by the residual variance and ``chi2_red`` is NaN. Rows with a
-non-finite value are dropped. A fit that cannot be made returns a
-:class:`FitResult` whose values are NaN and whose ``reason`` says why.
+Every fit follows the convention written in :mod:`~activegran.analysis.fitting`.
 
 Each concept lives in its own module; this one re-exports them under their old names:
 :mod:`~activegran.analysis.fitting` (:class:`FitResult`, linear least squares),
@@ -24,13 +18,7 @@ Each concept lives in its own module; this one re-exports them under their old n
 Pure numpy/scipy: no Taichi here (STYLE: analysis works on plain numpy tables).
 """
 
-from activegran.analysis.fitting import (
-    FitResult,
-    fit_line,
-    json_number,
-    line_root,
-    sign_changes,
-)
+from activegran.analysis.fitting import FitResult, fit_line, json_number, line_root, sign_changes
 from activegran.analysis.isostaticity import IsostaticityCrossing, extrapolate_delta_z
 from activegran.analysis.newtonian import NewtonianRegime
 from activegran.analysis.normal_stress import NormalStressDifference
@@ -42,22 +30,9 @@ from activegran.analysis.plotting import (
     legend,
     note_on_axes,
 )
-from activegran.analysis.rheology import (
-    MU_NAMES,
-    RheologyFits,
-    fit_mu_of_i,
-    fit_phi_of_i,
-    mu_of_i,
-    phi_of_i,
-)
+from activegran.analysis.rheology import MU_NAMES, RheologyFits, fit_mu_of_i, fit_phi_of_i, mu_of_i, phi_of_i
 from activegran.analysis.rigidity import RigidityTransition
-from activegran.analysis.tables import (
-    Table,
-    by_activity,
-    by_inertial_number,
-    column,
-    quasi_static,
-)
+from activegran.analysis.tables import Table, by_activity, by_inertial_number, column, quasi_static
 
 __all__ = [
     "MU_NAMES",
