@@ -12,6 +12,7 @@ from pathlib import Path
 
 from . import __version__
 from .config import ConfigError
+from .errors import joined
 
 
 class UsageError(Exception):
@@ -225,7 +226,7 @@ def main(argv=None) -> int:
             return args.handler(args)
     except (ConfigError, UsageError, RunFileError, BackendError, SimulationError,
             ValueError, OSError) as exc:
-        text = " ".join(str(exc).split()) or type(exc).__name__   # always one line
+        text = joined(exc) or type(exc).__name__   # always one line
         print(f"activegran: {text}", file=sys.stderr)
         return 2
     except Interrupted as exc:

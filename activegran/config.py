@@ -14,20 +14,7 @@ import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 
-
-def one_line_text(text: str) -> str:
-    """``text`` on one line: control characters (a newline in a key, ...) escaped as in repr."""
-    return "".join(ch if ch.isprintable() else repr(ch)[1:-1] for ch in str(text))
-
-
-def show(value, limit: int = 80) -> str:
-    """A value for a message: its repr, cut to ``limit`` characters (huge ints by digit count)."""
-    if isinstance(value, int) and not isinstance(value, bool) and value.bit_length() > 64:
-        if value.bit_length() < 1000:
-            return f"{value:.3g}"
-        return f"an integer of {int(value.bit_length() * math.log10(2)) + 1} digits"
-    text = repr(value)
-    return text if len(text) <= limit else text[: limit - 3] + "..."
+from .errors import joined, one_line_text, show
 
 
 class ConfigError(ValueError):
@@ -363,7 +350,7 @@ def read_toml(path, what: str = "config file", error=ConfigError) -> dict:
     except OSError as exc:
         raise error(f"{what} {p} cannot be read: {exc.strerror or exc}") from None
     except ValueError as exc:  # TOMLDecodeError, UnicodeDecodeError, an int of too many digits
-        message = " ".join(str(exc).split())
+        message = joined(exc)
         raise error(f"{what} {p} is not valid TOML: {message}") from None
 
 

@@ -36,14 +36,7 @@ from dataclasses import dataclass
 from multiprocessing import connection as mp_connection
 from pathlib import Path
 
-
-def one_line(exc: BaseException | str, last: bool = False) -> str:
-    """An exception (type-prefixed) or a text as one line: its first (or last) non-empty line."""
-    lines = [ln.strip() for ln in str(exc).splitlines() if ln.strip()]
-    line = (lines[-1] if last else lines[0]) if lines else ""
-    if isinstance(exc, BaseException):
-        return f"{type(exc).__name__}: {line}" if line else type(exc).__name__
-    return line
+from .errors import one_line
 
 
 def cpu_count() -> int:

@@ -41,7 +41,7 @@ import numpy as np
 
 from . import backend, checkpoint, geometry, observables, stats, units
 from .config import SHARED_KEYS, SHARED_SECTIONS, Config, from_dict, to_dict
-from .executors import one_line
+from .errors import one_line
 from .frame import Box, Frame
 from .preparation import initial_state
 
