@@ -69,10 +69,11 @@ def _parser() -> argparse.ArgumentParser:
                    help="engine.parallel of each case: auto, systems, grains, or a comma-separated "
                         "list to time each (the --workers cases use the first)")
 
+    from .analysis.cli import add_analyze_parser
     from .demo import add_demo_parser
     from .export import add_export_parser
     from .render.commands import add_render_parser
-    from .sweep import add_analyze_parser, add_sweep_parser
+    from .sweep import add_sweep_parser
 
     add_render_parser(sub)
     add_export_parser(sub)
@@ -219,7 +220,7 @@ def main(argv=None) -> int:
 
             return sweep_main(args)
         if args.command == "analyze":
-            from .sweep import analyze_main
+            from .analysis.cli import analyze_main
 
             return analyze_main(args)
         if getattr(args, "handler", None) is not None:  # render, export, demo

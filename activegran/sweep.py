@@ -1119,33 +1119,6 @@ def sweep_main(args) -> int:
     return 0 if report.ok else 1
 
 
-def add_analyze_parser(subparsers) -> argparse.ArgumentParser:
-    """``activegran analyze DIR [-o REPORT_DIR]``."""
-    p = subparsers.add_parser("analyze", help="fit the rheology of a sweep (SPEC 7) into a report",
-                              description="Read DIR/index.csv and write fits, figures and "
-                                          "report.md (SPEC section 7).")
-    p.add_argument("directory", help="sweep directory (holding index.csv) or the CSV itself")
-    p.add_argument("-o", "--output", help="report directory (default: DIR/report)")
-    return p
-
-
-def analyze_main(args) -> int:
-    source = Path(args.directory)
-    folder = source.parent if source.suffix.lower() == ".csv" else source
-    csv_path = source if source.suffix.lower() == ".csv" else source / "index.csv"
-    if csv_path.is_dir():
-        raise SweepError(f"{csv_path} is a directory, not the sweep index: give DIR or DIR/index.csv")
-    if not csv_path.is_file():
-        raise SweepError(f"{csv_path} does not exist (run activegran sweep first)")
-    out = Path(args.output) if args.output else folder / "report"
-    from .analysis import analyze
-
-    rep = analyze(source, out)
-    print(f"activegran analyze: {len(rep.files)} files in {rep.out_dir} "
-          f"(see {Path(rep.out_dir) / 'report.md'})")
-    return 0
-
-
 def main(argv=None) -> int:
     """``python -m activegran.sweep SWEEP_FILE DIR [options]`` (the same as ``activegran sweep``)."""
     p = argparse.ArgumentParser(prog="python -m activegran.sweep",
@@ -1160,6 +1133,16 @@ def main(argv=None) -> int:
     except KeyboardInterrupt:
         print("activegran: interrupted; run the same command again to resume", file=sys.stderr)
         return 130
+
+
+def __getattr__(name):
+    """``add_analyze_parser`` and ``analyze_main`` live in :mod:`activegran.analysis.cli`
+    (imported on first use: it imports the analysis, with scipy)."""
+    if name in ("add_analyze_parser", "analyze_main"):
+        from .analysis import cli
+
+        return getattr(cli, name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
 if __name__ == "__main__":  # pragma: no cover
