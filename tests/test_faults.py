@@ -13,9 +13,9 @@ import pytest
 from activegran import io, sweep
 from activegran.checkpoint import describe
 from activegran.config import load
-from activegran.executors import LocalExecutor
 from activegran.frame import Box
 from activegran.simulation import Simulation, SimulationError
+from activegran.sweep.executors import LocalExecutor
 
 from .test_sweep import TINY, rows_by_id, write_sweep
 

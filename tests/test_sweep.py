@@ -288,7 +288,7 @@ def test_failed_points_are_reported_kept_and_retried(tmp_path, monkeypatch):
     import activegran.simulation
 
     monkeypatch.setattr(activegran.simulation, "Simulation", _FakeSimulation)
-    monkeypatch.setattr(sweep, "_make_executor", lambda *a: _InProcessExecutor())
+    monkeypatch.setattr(sweep.runner, "_make_executor", lambda *a: _InProcessExecutor())
     s = sweep.load(write_sweep(tmp_path))
     d = tmp_path / "run"
     messages = []
@@ -310,7 +310,7 @@ def test_failed_points_are_reported_kept_and_retried(tmp_path, monkeypatch):
 
 
 def test_slurm_executor_needs_submitit_and_sbatch(tmp_path, monkeypatch):
-    from activegran.executors import SlurmExecutor
+    from activegran.sweep.executors import SlurmExecutor
 
     monkeypatch.setitem(sys.modules, "submitit", None)  # import submitit -> ImportError
     with pytest.raises(ValueError, match=r"activegran\[slurm\]"):

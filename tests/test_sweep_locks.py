@@ -141,7 +141,7 @@ def test_killed_sweep_takes_its_workers_and_the_rerun_finishes_each_point_once(t
 
 ORPHAN_SCRIPT = """
 import os, signal, sys, time, types, multiprocessing
-from activegran import executors
+from activegran.sweep import executors
 
 class NoThread:
     def __init__(self, *a, **k): pass
@@ -236,7 +236,7 @@ def test_stale_lock_taken_over_with_a_note_and_held_while_running(tmp_path, monk
                     pass
             yield from super().run(fn, tasks)
 
-    monkeypatch.setattr(sweep, "_make_executor", lambda *a: Watching())
+    monkeypatch.setattr(sweep.runner, "_make_executor", lambda *a: Watching())
     s = sweep.load(write_sweep(tmp_path, GOOD))
     d = tmp_path / "run"
     d.mkdir()
@@ -301,7 +301,7 @@ def test_point_another_process_runs_is_in_use_not_failed(tmp_path, monkeypatch, 
     import activegran.simulation
 
     monkeypatch.setattr(activegran.simulation, "Simulation", _CheckpointingSimulation)
-    monkeypatch.setattr(sweep, "_make_executor", lambda *a: _InProcessExecutor())
+    monkeypatch.setattr(sweep.runner, "_make_executor", lambda *a: _InProcessExecutor())
     s = sweep.load(write_sweep(tmp_path, GOOD))
     d = tmp_path / "run"
     points = d / "points"
@@ -346,7 +346,7 @@ def test_sweep_waits_for_groups_still_ending_on_this_host(tmp_path, monkeypatch)
     import activegran.simulation
 
     monkeypatch.setattr(activegran.simulation, "Simulation", _CheckpointingSimulation)
-    monkeypatch.setattr(sweep, "_make_executor", lambda *a: _InProcessExecutor())
+    monkeypatch.setattr(sweep.runner, "_make_executor", lambda *a: _InProcessExecutor())
     s = sweep.load(write_sweep(tmp_path, GOOD))
     d = tmp_path / "run"
     busy = s.points[0].id
@@ -373,7 +373,7 @@ def test_worker_leaves_alone_a_point_another_group_holds(tmp_path, monkeypatch):
     import activegran.simulation
 
     monkeypatch.setattr(activegran.simulation, "Simulation", _FakeSimulation)
-    monkeypatch.setattr(sweep, "CLAIM_WAIT_S", 0.2)
+    monkeypatch.setattr(sweep.worker, "CLAIM_WAIT_S", 0.2)
     s = sweep.load(write_sweep(tmp_path, GOOD))
     points = tmp_path / "points"
     a, b = s.points[0], s.points[1]

@@ -36,7 +36,7 @@ from dataclasses import dataclass
 from multiprocessing import connection as mp_connection
 from pathlib import Path
 
-from .errors import one_line
+from ..errors import one_line
 
 
 def cpu_count() -> int:
@@ -233,7 +233,7 @@ class SlurmExecutor:
         self.folder.mkdir(parents=True, exist_ok=True)
         o = self.options
         # the tasks import activegran: make this checkout importable even when not installed
-        root = Path(__file__).resolve().parent.parent
+        root = Path(__file__).resolve().parents[2]   # activegran/sweep/executors.py -> the checkout
         setup = [f'export PYTHONPATH="{root}${{PYTHONPATH:+:$PYTHONPATH}}"', *o.setup]
         params = dict(timeout_min=int(o.time_min), cpus_per_task=int(o.cpus_per_task),
                       name=self.job_name, slurm_array_parallelism=int(o.array_parallelism),

@@ -1,0 +1,83 @@
+"""The cost of a point and the groups of points advanced together as one batched Simulation."""
+
+from __future__ import annotations
+
+import math
+
+from .. import config as cfgmod
+from ..config import SHARED_KEYS, SHARED_SECTIONS, Config
+from .executors import cpu_count
+from .spec import DEFAULT_BATCH, Point, Sweep
+
+DEFAULT_RATE = 4e6   # particle-steps/s of this project's 2-core machine (batched), for estimates
+COMPILE_S = 15.0     # Taichi compile + start-up per group [s], for estimates
+
+
+def shear_steps(cfg: Config) -> int:
+    """Steps of the shear phase: run.strain / (gamma_dot dt) (what Simulation runs)."""
+    from ..units import derive
+
+    d = derive(cfg)
+    return int(math.ceil(cfg.run.strain / (d.shear_rate * d.time_step)))
+
+
+def preparation_steps(cfg: Config) -> int:
+    from ..units import derive
+
+    return int(math.ceil(cfg.preparation.duration / derive(cfg).time_step))
+
+
+def particle_steps(cfg: Config) -> int:
+    """The work of one point: N * (preparation + shear steps)."""
+    return cfg.system.particles * (preparation_steps(cfg) + shear_steps(cfg))
+
+
+def _shared(cfg: Config) -> tuple:
+    flat = {f"{s}.{k}": v for s, body in cfgmod.to_dict(cfg).items() for k, v in body.items()}
+    return tuple((k, v) for k, v in flat.items()
+                 if k in SHARED_KEYS or k.split(".")[0] in SHARED_SECTIONS)
+
+
+def plan_groups(points, batch: int = DEFAULT_BATCH, workers: int = 1) -> list[list[Point]]:
+    """Groups of points to advance together, largest work first.
+
+    Points may share a group when they agree on the shared keys; only points with
+    the same number of shear steps (same I and strain) are put together, so that
+    they finish together.  A bucket of ``n`` points becomes ``ceil(n / batch)``
+    near-equal groups; then the costliest group is halved while it holds more
+    than ``1 / workers`` of the total work (so that every worker has some).
+    """
+    buckets: dict[tuple, list[Point]] = {}
+    for p in points:
+        buckets.setdefault((_shared(p.config), shear_steps(p.config)), []).append(p)
+    groups: list[list[Point]] = []
+    for members in buckets.values():
+        members.sort(key=lambda p: (p.config.flow.activity, p.config.system.seed, p.id))
+        n = int(math.ceil(len(members) / batch))
+        size = int(math.ceil(len(members) / n))
+        groups += [members[k:k + size] for k in range(0, len(members), size)]
+
+    def cost(g):
+        return sum(particle_steps(p.config) for p in g)
+
+    total = sum(cost(g) for g in groups)
+    share = total / max(1, workers)
+    while groups:
+        groups.sort(key=cost, reverse=True)
+        g = groups[0]
+        if len(g) < 2 or cost(g) <= share * 1.0001:
+            break
+        half = (len(g) + 1) // 2
+        groups[0:1] = [g[:half], g[half:]]
+    groups.sort(key=lambda g: (-cost(g), g[0].id))
+    return groups
+
+
+def estimate(sweep: Sweep, rate: float = DEFAULT_RATE, workers: int | None = None) -> dict:
+    """Work and a wall-clock guess: particle-steps / rate + compile time per group / workers."""
+    work = sum(particle_steps(p.config) for p in sweep.points)
+    w = workers or sweep.options.workers or cpu_count()
+    groups = plan_groups(sweep.points, sweep.options.batch, w)
+    seconds = work / rate + COMPILE_S * len(groups) / w
+    return dict(points=len(sweep.points), groups=len(groups), particle_steps=work,
+                seconds=seconds)
