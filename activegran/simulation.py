@@ -41,7 +41,7 @@ import numpy as np
 from . import backend, checkpoint, geometry, health, observables, units
 from .config import SHARED_KEYS, SHARED_SECTIONS, Config, from_dict, to_dict
 from .engine import MODE_COMPRESS, MODE_SHEAR, Engine, EngineParameters
-from .executors import one_line
+from .errors import one_line
 from .frame import Box, Frame
 from .observables import INSTANT
 from .operations import DZ_BINS, Track, default_operations  # noqa: F401 (DZ_BINS: API)

@@ -36,14 +36,7 @@ from dataclasses import dataclass
 from multiprocessing import connection as mp_connection
 from pathlib import Path
 
-
-def one_line(exc: BaseException | str, last: bool = False) -> str:
-    """An exception (type-prefixed) or a text as one line: its first (or last) non-empty line."""
-    lines = [ln.strip() for ln in str(exc).splitlines() if ln.strip()]
-    line = (lines[-1] if last else lines[0]) if lines else ""
-    if isinstance(exc, BaseException):
-        return f"{type(exc).__name__}: {line}" if line else type(exc).__name__
-    return line
+from ..errors import one_line
 
 
 def cpu_count() -> int:
@@ -240,7 +233,7 @@ class SlurmExecutor:
         self.folder.mkdir(parents=True, exist_ok=True)
         o = self.options
         # the tasks import activegran: make this checkout importable even when not installed
-        root = Path(__file__).resolve().parent.parent
+        root = Path(__file__).resolve().parents[2]   # activegran/sweep/executors.py -> the checkout
         setup = [f'export PYTHONPATH="{root}${{PYTHONPATH:+:$PYTHONPATH}}"', *o.setup]
         params = dict(timeout_min=int(o.time_min), cpus_per_task=int(o.cpus_per_task),
                       name=self.job_name, slurm_array_parallelism=int(o.array_parallelism),
