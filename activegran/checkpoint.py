@@ -228,3 +228,26 @@ def restore_simulation(sim, state: dict):
         sim.tracks.append(t)
     sim.outputs = list(state["outputs"])
     sim._resume_rows = [r or {} for r in h["rows"]]
+
+
+@contextlib.contextmanager
+def signals_noted(sim):
+    """While a Simulation runs: SIGINT/SIGTERM only set ``sim._signal``, so that the present
+    step finishes, the checkpoint is written and :class:`Interrupted` raised between steps
+    (in the main thread; elsewhere signals are left alone)."""
+    import signal
+    import threading
+
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+
+    def handler(signum, frame):
+        sim._signal = signum
+
+    old = {sig: signal.signal(sig, handler) for sig in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        yield
+    finally:
+        for sig, h in old.items():
+            signal.signal(sig, h)

@@ -435,3 +435,20 @@ def describe() -> str:
                 rng = f"{lo} .. {hi}"
             out.append(f"  {f.name} = {_toml_value(f.default)}   # {m.get('doc', '')} {rng}".rstrip())
     return "\n".join(out)
+
+
+def _flat(cfg: Config) -> dict:
+    return {f"{s}.{k}": v for s, body in to_dict(cfg).items() for k, v in body.items()}
+
+
+def check_batch(configs) -> None:
+    """Systems advanced together must agree on the shared keys (grains, contact law, numerics)."""
+    base = _flat(configs[0])
+    for n, cfg in enumerate(configs[1:], start=1):
+        for key, value in _flat(cfg).items():
+            shared = key in SHARED_KEYS or key.split(".")[0] in SHARED_SECTIONS
+            if shared and value != base[key]:
+                raise ValueError(
+                    f"system {n} differs from system 0 in {key} ({value!r} vs {base[key]!r}): "
+                    f"systems of one batch share the grains, contact law and numerics"
+                )

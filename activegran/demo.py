@@ -1,4 +1,4 @@
-"""``activegran demo``: the running simulation as a live teaching view (SPEC section 8).
+"""``activegran demo``: the running simulation as a live teaching view (docs/model.md section 8).
 
     activegran demo [-N 300] [-I 0.05] [-A 0.0] [--offscreen OUT.mp4] [--frames K]
                     [--steps-per-frame S] [--width 800] [--fps 20] [--seed 1] [--arch cpu]
@@ -8,7 +8,7 @@ A small packing is prepared briefly (``preparation.duration`` = 5 tau) and shear
 :meth:`Engine.advance` and is drawn by the offscreen
 :class:`~activegran.render.raster.SnapshotRenderer`, with a caption band holding
 I, A, the strain and the mean over the frame's steps of
-``mu = -sigma_xy / P``, ``phi`` and ``delta_Z = 3 + zeta - Z`` (SPEC section 6).
+``mu = -sigma_xy / P``, ``phi`` and ``delta_Z = 3 + zeta - Z`` (docs/model.md section 6).
 
 :class:`DemoLoop` is that loop (``step_frame``, ``picture``, ``set_activity``,
 ``set_inertial_number``); the window and ``--offscreen`` both drive it, so they
@@ -29,7 +29,7 @@ import sys
 
 import numpy as np
 
-ACTIVITY_RANGE = (0.0, 1.0)              # the activity slider (SPEC section 1 sweeps)
+ACTIVITY_RANGE = (0.0, 1.0)              # the activity slider (docs/model.md section 1 sweeps)
 LOG_INERTIAL_RANGE = (-3.0, math.log10(0.32))   # the log10 I slider
 INERTIAL_KEY_FACTOR = 10.0**0.25
 ACTIVITY_KEY_STEP = 0.05
@@ -45,7 +45,7 @@ class NoDisplayError(RuntimeError):
 class DemoLoop:
     """One sheared system, advanced and drawn picture by picture.
 
-    particles, inertial_number, activity, seed: the run (SPEC sections 1-2);
+    particles, inertial_number, activity, seed: the run (docs/model.md sections 1-2);
     steps_per_frame: engine steps between pictures; width: picture width [px];
     preparation: compression time [tau] before the shear starts; overrides:
     further ``{"section.key": value}`` config entries.
@@ -319,7 +319,7 @@ def add_demo_parser(subparsers) -> argparse.ArgumentParser:
     p = subparsers.add_parser(
         "demo",
         help="live teaching view: a small sheared packing, A and I changeable while it runs",
-        description="Live view of a small sheared packing (SPEC section 8); "
+        description="Live view of a small sheared packing (docs/model.md section 8); "
         "--offscreen writes the same pictures to a video.",
     )
     p.add_argument("-N", "--particles", type=int, default=300, help="number of disks (default 300)")

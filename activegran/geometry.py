@@ -56,6 +56,12 @@ def wrap_offset(offset, lx):
     return offset - lx * np.floor(offset / lx + 0.5)
 
 
+def periodic(x, length):
+    """``x`` brought into ``[-length/2, length/2)`` (one periodic direction, as :func:`wrap`)."""
+    x = np.asarray(x, dtype=float)
+    return x - length * np.floor((x + 0.5 * length) / length)
+
+
 def wrap(r, u, lx, ly, offset, image_velocity):
     """Move points back into the cell; crossing the top/bottom shifts x and jumps u_x.
 
@@ -65,7 +71,7 @@ def wrap(r, u, lx, ly, offset, image_velocity):
     k = np.floor((r[..., 1] + 0.5 * ly) / ly)
     r[..., 1] -= k * ly
     r[..., 0] -= k * offset
-    r[..., 0] -= lx * np.floor((r[..., 0] + 0.5 * lx) / lx)
+    r[..., 0] = periodic(r[..., 0], lx)
     if u is not None:
         u = np.array(u, dtype=float, copy=True)
         u[..., 0] -= k * image_velocity

@@ -1,4 +1,4 @@
-"""From the engine's raw per-step means to the measured quantities (SPEC 6).  No Taichi here.
+"""From the engine's raw per-step means to the measured quantities (docs/model.md 6).  No Taichi here.
 
 The engine accumulates, every step, the instantaneous numbers named in :data:`INSTANT`
 (one column each); a sample is the mean of those over the steps since the last sample.
@@ -38,7 +38,7 @@ ORIENTATION = (("axis_ex", "x", 2), ("angle_ev", "v", 1))
 
 
 def from_means(mean, pressure: float) -> dict:
-    """Measured quantities from one row of means over :data:`INSTANT` (SPEC 6).
+    """Measured quantities from one row of means over :data:`INSTANT` (docs/model.md 6).
 
     ``mu = tau/P`` with the shear stress ``tau = -sigma_xy`` (positive when the packing
     resists the shear, see docs/model.md), ``mu_kinetic`` the same with the kinetic stress
@@ -80,7 +80,7 @@ def orientation_sample(hist_x, hist_v) -> dict:
 
 
 def orientation_summary(hists_x, hists_v, grains: int, blocks: int) -> dict:
-    """Steady-state orientation statistics from the kept samples' histograms (SPEC 6):
+    """Steady-state orientation statistics from the kept samples' histograms (docs/model.md 6):
     for ``axis_ex`` (e vs x, axial, degrees in (-90, 90]) and ``angle_ev`` (e vs v, polar,
     degrees in (-180, 180]) the keys ``KEY, KEY_err, KEY_raw, amp_ex | amp_ev,
     amp_.._floor, KEY_note`` (see :func:`stats.orientation`)."""

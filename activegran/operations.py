@@ -158,3 +158,24 @@ def observe(sim) -> dict:
         delta_z=e.delta_z.to_numpy(), acc=e.acc.to_numpy(), acc_steps=e.acc_steps.to_numpy(),
         clock=(e.strain.to_numpy(), e.time.to_numpy(), e.steps.to_numpy()))
     return sim._observed
+
+
+def open_writers(sim):
+    """The run files of a Simulation's systems that have an output path: new ones, or
+    (resuming from a checkpoint) the old ones cut back to the checkpoint's rows."""
+    from .io import RunWriter
+
+    for b, path in enumerate(sim.outputs):
+        if path is None or sim.writers[b] is not None:
+            continue
+        if sim._resume_rows is not None:
+            if b in sim.failures:
+                continue   # stays marked failed, with its reason
+            sim.writers[b] = RunWriter.reopen(path, sim._resume_rows[b])
+            continue
+        cfg = sim.configs[b]
+        sim.writers[b] = RunWriter(
+            path, cfg.to_toml(), cfg.system.seed, sim.states[b]["diameter"],
+            sim.states[b]["mass"],
+            attrs=dict(time_step=sim.dt, shear_rate=sim.derived[b].shear_rate))
+    sim._resume_rows = None

@@ -31,15 +31,14 @@ from __future__ import annotations
 import contextlib
 import math
 import signal
-import threading
 import time as _time
 import tomllib
 from pathlib import Path
 
 import numpy as np
 
-from . import backend, checkpoint, geometry, health, observables, units
-from .config import SHARED_KEYS, SHARED_SECTIONS, Config, from_dict, to_dict
+from . import backend, checkpoint, geometry, health, observables, operations, units
+from .config import Config, check_batch, from_dict
 from .engine import MODE_COMPRESS, MODE_SHEAR, Engine, EngineParameters
 from .errors import one_line
 from .frame import Box, Frame
@@ -64,23 +63,6 @@ class Interrupted(KeyboardInterrupt):
     def __init__(self, message: str, signum: int = signal.SIGINT):
         super().__init__(message)
         self.signum = signum
-
-
-def _flat(cfg: Config) -> dict:
-    return {f"{s}.{k}": v for s, body in to_dict(cfg).items() for k, v in body.items()}
-
-
-def check_batch(configs) -> None:
-    """Systems advanced together must agree on the shared keys (grains, contact law, numerics)."""
-    base = _flat(configs[0])
-    for n, cfg in enumerate(configs[1:], start=1):
-        for key, value in _flat(cfg).items():
-            shared = key in SHARED_KEYS or key.split(".")[0] in SHARED_SECTIONS
-            if shared and value != base[key]:
-                raise ValueError(
-                    f"system {n} differs from system 0 in {key} ({value!r} vs {base[key]!r}): "
-                    f"systems of one batch share the grains, contact law and numerics"
-                )
 
 
 class Simulation:
@@ -141,7 +123,7 @@ class Simulation:
 
     # ------------------------------------------------------------------ phases
     def prepare(self, progress: bool = False) -> dict:
-        """Compress the gas isotropically to P (SPEC 4b); returns phi, Z, p per system."""
+        """Compress the gas isotropically to P (docs/model.md 4b); returns phi, Z, p per system."""
         duration = self.configs[0].preparation.duration
         steps = int(math.ceil(duration / self.dt))
         bar = _bar(progress, steps, "compress")
@@ -172,7 +154,7 @@ class Simulation:
         return self.preparation_result
 
     def start_shear(self):
-        """Onset (SPEC 4, 4b): affine profile, clocks at zero, barostat on L_y, activity on."""
+        """Onset (docs/model.md 4, 4b): affine profile, clocks at zero, barostat on L_y, activity on."""
         e = self.engine
         for b, (cfg, d) in enumerate(zip(self.configs, self.derived)):
             e.add_affine_profile(b, d.shear_rate)
@@ -240,9 +222,9 @@ class Simulation:
         self.checkpoint_path = Path(checkpoint) if checkpoint is not None else None
         self.checkpoint_every = float(checkpoint_every)
         self._last_checkpoint = _time.perf_counter()
-        with self._signals_stop():
+        with checkpoint.signals_noted(self):
             try:
-                self._open_writers()
+                operations.open_writers(self)
                 if not self.prepared:
                     self.prepare(progress=progress)
                 for b, w in enumerate(self.writers):
@@ -287,43 +269,7 @@ class Simulation:
                 with contextlib.suppress(OSError, RuntimeError, ValueError):
                     w.set_status(status, why)
 
-    def _open_writers(self):
-        """Run files: new ones, or (resuming) the old ones cut back to the checkpoint."""
-        from .io import RunWriter
-
-        for b, path in enumerate(self.outputs):
-            if path is None or self.writers[b] is not None:
-                continue
-            if self._resume_rows is not None:
-                if b in self.failures:
-                    continue   # stays marked failed, with its reason
-                self.writers[b] = RunWriter.reopen(path, self._resume_rows[b])
-                continue
-            cfg = self.configs[b]
-            self.writers[b] = RunWriter(
-                path, cfg.to_toml(), cfg.system.seed, self.states[b]["diameter"],
-                self.states[b]["mass"],
-                attrs=dict(time_step=self.dt, shear_rate=self.derived[b].shear_rate))
-        self._resume_rows = None
-
     # ------------------------------------------------------------------ checkpoints
-    @contextlib.contextmanager
-    def _signals_stop(self):
-        """SIGINT/SIGTERM: finish the present step, checkpoint, raise Interrupted."""
-        if threading.current_thread() is not threading.main_thread():
-            yield
-            return
-
-        def handler(signum, frame):
-            self._signal = signum
-
-        old = {sig: signal.signal(sig, handler) for sig in (signal.SIGINT, signal.SIGTERM)}
-        try:
-            yield
-        finally:
-            for sig, h in old.items():
-                signal.signal(sig, h)
-
     def _checkpoint_due(self, force: bool = False):
         """Write the checkpoint when its interval is up, when forced, or on a signal."""
         signum, self._signal = self._signal, None
@@ -422,7 +368,7 @@ class Simulation:
         e = self.engine
         sl = lambda name: getattr(e, name).to_numpy()[b]  # noqa: E731
         lx, ly, off = float(e.lx[b]), float(e.ly[b]), float(e.offset[b])
-        box = Box(lx, ly, off - lx * np.floor(off / lx + 0.5))  # offset in [-lx/2, lx/2)
+        box = Box(lx, ly, geometry.wrap_offset(off, lx))  # offset in [-lx/2, lx/2)
         # the engine wraps at neighbour builds only: wrap here (with the velocity jump)
         position, velocity = geometry.wrap(sl("x"), sl("u"), box.lx, box.ly, box.offset,
                                            float(e.shear_rate[b]) * box.ly)

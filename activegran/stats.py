@@ -1,4 +1,4 @@
-"""Steady-state averages with block-average error bars, and orientation statistics (SPEC 6).
+"""Steady-state averages with block-average error bars, and orientation statistics (docs/model.md 6).
 
 Plain numpy.
 """
@@ -69,7 +69,7 @@ def single_sample_floor(grains: int) -> float:
 
 
 def orientation(hists, centres, order: int, grains: int, blocks: int = 10) -> dict:
-    """Preferred angle of a time series of angle histograms (SPEC 6), with its error and
+    """Preferred angle of a time series of angle histograms (docs/model.md 6), with its error and
     noise floor.
 
     hists: (samples, bins) counts; order 1: a polar angle in degrees, in (-180, 180];

@@ -1,6 +1,6 @@
 """The active model term by term against theory: the body axis turning with the spin, the
 active force along it, the spin in the contact slip, the locostat, the barostat in both
-stress readings, the kinetic stress and the ramped onset (SPEC 2-6)."""
+stress readings, the kinetic stress and the ramped onset (docs/model.md 2-6)."""
 
 import math
 
@@ -148,7 +148,7 @@ def test_locostat_relaxes_velocity_and_excursion_by_the_documented_factor(readin
 # ------------------------------------------------------------------ barostat
 def square_lattice(overlap, side=4, spacing_x=1.05):
     """side x side unit disks, touching only their neighbours above and below, overlapping
-    by ``overlap``: sigma_yy = k_n overlap / spacing_x exactly (SPEC 6), whatever L_y."""
+    by ``overlap``: sigma_yy = k_n overlap / spacing_x exactly (docs/model.md 6), whatever L_y."""
     a_y = 1.0 - overlap
     xs = (np.arange(side) + 0.5) * spacing_x - side * spacing_x / 2
     ys = (np.arange(side) + 0.5) * a_y - side * a_y / 2

@@ -1,4 +1,4 @@
-"""Rheology analysis (SPEC 7): fits, constant-volume view, report. Fast, no Taichi."""
+"""Rheology analysis (docs/model.md 7): fits, constant-volume view, report. Fast, no Taichi."""
 
 import csv
 import json
@@ -32,7 +32,7 @@ from activegran.analysis import (
 
 REPLICAS = 200
 
-# Synthetic rheology used by several tests (SPEC 7 laws with known parameters).
+# Synthetic rheology used by several tests (docs/model.md 7 laws with known parameters).
 A_T = 0.5
 MU_PLATEAU = 0.28
 DELTA_MU, I_0 = 0.5, 0.05
@@ -279,7 +279,7 @@ def test_newtonian_regime_and_normal_stress_difference():
 
 
 def analytic_fluidity(phi, gamma, mu):
-    """G(Gamma) at fixed phi for phi(I, A) = PHI0 - k A - B I (SPEC 1: I = Gamma sqrt(A)).
+    """G(Gamma) at fixed phi for phi(I, A) = PHI0 - k A - B I (docs/model.md 1: I = Gamma sqrt(A)).
 
     With s = sqrt(A): k s^2 + B Gamma s - (PHI0 - phi) = 0, then G = s I / mu(I, A).
     """

@@ -1,4 +1,4 @@
-"""Conservation laws of the integrator (SPEC 5)."""
+"""Conservation laws of the integrator (docs/model.md 5)."""
 
 import numpy as np
 import pytest

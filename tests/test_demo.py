@@ -1,4 +1,4 @@
-"""``activegran demo`` (SPEC section 8): the live loop, headless, and its no-display message."""
+"""``activegran demo`` (docs/model.md section 8): the live loop, headless, and its no-display message."""
 
 import argparse
 

@@ -1,4 +1,4 @@
-"""The cell-grid Verlet list equals an O(N^2) brute force on sheared boxes (SPEC 4)."""
+"""The cell-grid Verlet list equals an O(N^2) brute force on sheared boxes (docs/model.md 4)."""
 
 import numpy as np
 import pytest

@@ -1,4 +1,4 @@
-"""Stress, Z, zeta and delta_Z on a hand-built configuration equal hand-computed values (SPEC 6)."""
+"""Stress, Z, zeta and delta_Z on a hand-built configuration equal hand-computed values (docs/model.md 6)."""
 
 import numpy as np
 import pytest
@@ -26,7 +26,7 @@ def test_three_disks_hand_computed():
     d_bc = np.linalg.norm(xs[2] - xs[1])
     f_ab, f_bc = K * (1.0 - d_ab), K * (1.0 - d_bc)
     area = lx * ly
-    # sigma_yy, sigma_xx: each contact counted from both sides, 1/(2S) sum f r (SPEC 6)
+    # sigma_yy, sigma_xx: each contact counted from both sides, 1/(2S) sum f r (docs/model.md 6)
     sxx = (2 * f_ab * d_ab * ((xs[1, 0] - xs[0, 0]) / d_ab) ** 2
            + 2 * f_bc * d_bc * ((xs[2, 0] - xs[1, 0]) / d_bc) ** 2) / (2 * area)
     assert inst["sigma_xx"] == pytest.approx(sxx, rel=1e-3)

@@ -1,4 +1,4 @@
-"""Orientation statistics on synthetic histograms (SPEC 6): the e-x angle is axial (second
+"""Orientation statistics on synthetic histograms (docs/model.md 6): the e-x angle is axial (second
 harmonic, mod 180 degrees), the e-v angle polar (first harmonic); both come with a noise
 floor, and an amplitude not above it gives "undetermined", never a bare number."""
 

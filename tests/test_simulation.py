@@ -1,4 +1,4 @@
-"""Whole runs: barostat, batching, the CLI and the run file (SPEC 4, 6; issue 2)."""
+"""Whole runs: barostat, batching, the CLI and the run file (docs/model.md 4, 6)."""
 
 import json
 

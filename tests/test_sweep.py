@@ -1,4 +1,4 @@
-"""Sweeps (issue 4): file format, ids, batching plan, resume, kill, damaged files.
+"""Sweeps: file format, ids, batching plan, resume, kill, damaged files.
 
 Tiny points (N = 32, strain 0.2, preparation 1 tau) so the cost is mostly the Taichi
 start-up of each group; every run here has the same N so compiled kernels are reused.
@@ -16,6 +16,7 @@ from pathlib import Path
 import pytest
 
 from activegran import analysis, sweep
+from activegran.analysis import cli as analysis_cli
 from activegran.config import ConfigError
 
 TINY = """
@@ -222,7 +223,7 @@ def test_cli_functions_and_user_errors(finished, tmp_path, capsys):
     parser = argparse.ArgumentParser()
     sub = parser.add_subparsers(dest="command")
     sweep.add_sweep_parser(sub)
-    sweep.add_analyze_parser(sub)
+    analysis_cli.add_analyze_parser(sub)
     args = parser.parse_args(["sweep", str(finished["path"]), str(finished["dir"]), "--dry-run"])
     assert sweep.sweep_main(args) == 0
     out = capsys.readouterr().out
@@ -232,11 +233,11 @@ def test_cli_functions_and_user_errors(finished, tmp_path, capsys):
     assert sweep.sweep_main(args) == 0
     assert "4/4 points done (0 new" in capsys.readouterr().out
     args = parser.parse_args(["analyze", str(finished["dir"]), "-o", str(tmp_path / "report")])
-    assert sweep.analyze_main(args) == 0
+    assert analysis_cli.analyze_main(args) == 0
     assert (tmp_path / "report" / "report.md").exists()
     args = parser.parse_args(["analyze", str(tmp_path / "nothing")])
     with pytest.raises(ValueError, match="index.csv does not exist"):
-        sweep.analyze_main(args)
+        analysis_cli.analyze_main(args)
     bad = write_sweep(tmp_path / "bad", TINY.replace("batch = 2", "batch = 0"))
     rc = subprocess.run([sys.executable, "-m", "activegran.sweep", str(bad), str(tmp_path / "x")],
                         capture_output=True, text=True)

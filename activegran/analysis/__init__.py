@@ -1,4 +1,4 @@
-"""Rheology analysis of sweep summaries (SPEC section 7): fits, constant-volume view, report.
+"""Rheology analysis of sweep summaries (docs/model.md section 7): fits, constant-volume view, report.
 
 Plain numpy/scipy/matplotlib on the sweep index (one row per ``(I, A)`` point); it
 imports without Taichi (STYLE). Analysis objects follow the freud shape: parameters

@@ -1,7 +1,7 @@
-"""Constant-volume view of the pressure-controlled data set (SPEC sections 1 and 7).
+"""Constant-volume view of the pressure-controlled data set (docs/model.md sections 1 and 7).
 
 At fixed packing fraction ``phi`` the relevant numbers are the fluidity
-``G = sqrt(A) I / mu`` and ``Gamma = I / sqrt(A)`` (SPEC 1). For each activity
+``G = sqrt(A) I / mu`` and ``Gamma = I / sqrt(A)`` (docs/model.md 1). For each activity
 ``A > 0`` the measured ``phi(I)`` is monotone (dilatancy), so the series can be
 parametrised by ``phi``: ``ln I``, ``mu`` and ``delta_Z`` are interpolated linearly in
 ``phi`` at the requested ``phi`` values (no extrapolation outside a series' range).
@@ -53,7 +53,7 @@ def pool_monotone(phi: np.ndarray, columns: dict[str, np.ndarray], decreasing: b
 
 
 def maximal_fluidity(gamma, fluidity) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Per row (one ``phi``): the ``Gamma`` of the largest ``G`` (SPEC 7, maximal fluidity).
+    """Per row (one ``phi``): the ``Gamma`` of the largest ``G`` (docs/model.md 7, maximal fluidity).
 
     ``gamma``, ``fluidity``: shape ``(n_phi, n)``, NaN where missing. When the maximum is
     interior it is refined by a parabola in ``ln Gamma`` through it and its neighbours.
@@ -82,7 +82,7 @@ def maximal_fluidity(gamma, fluidity) -> tuple[np.ndarray, np.ndarray, np.ndarra
 
 
 class ConstantVolume:
-    """``G`` and ``Gamma`` at fixed ``phi``, interpolated per activity (SPEC 7).
+    """``G`` and ``Gamma`` at fixed ``phi``, interpolated per activity (docs/model.md 7).
 
     Parameters
     ----------
@@ -114,7 +114,7 @@ class ConstantVolume:
         series = []
         for a, s in by_activity(index):
             if a <= 0:
-                continue  # G and Gamma need A > 0 (SPEC 1)
+                continue  # G and Gamma need A > 0 (docs/model.md 1)
             i = s["inertial_number"].astype(float)
             cols = {"ln_i": np.log(i), "mu": column(s, "mu"), "mu_err": column(s, "mu_err"),
                     "phi_err": column(s, "phi_err"), "delta_z": column(s, "delta_z")}
@@ -243,7 +243,7 @@ class ConstantVolume:
 
 
 class FluidityLimit:
-    """``G_c(phi)`` as ``Gamma -> 0`` and ``phi_t`` where it vanishes (SPEC 7).
+    """``G_c(phi)`` as ``Gamma -> 0`` and ``phi_t`` where it vanishes (docs/model.md 7).
 
     ``G_c``: intercept of a weighted straight line ``G = G_c + s Gamma`` through the
     ``n_low`` smallest-``Gamma`` points at that ``phi`` (at least 2).

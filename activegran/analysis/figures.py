@@ -1,4 +1,4 @@
-"""Figures of the rheology report drawn from the sweep index (SPEC 7): quantities against
+"""Figures of the rheology report drawn from the sweep index (docs/model.md 7): quantities against
 ``A``, orientation, per-grain ``delta_Z`` histograms, the two phase diagrams.
 
 Each function draws on a given matplotlib ``Axes``. Pure numpy/matplotlib: no Taichi here.
@@ -97,7 +97,7 @@ def _delta_z_markers(ax, x, y, dz):
 
 
 def plot_phase_diagram_ai(ax, index: Table, rigidity: RigidityTransition):
-    """Hyperstatic region in ``(A, I)`` with the ``mu_c = 0`` line ``A = A_t`` (SPEC 7)."""
+    """Hyperstatic region in ``(A, I)`` with the ``mu_c = 0`` line ``A = A_t`` (docs/model.md 7)."""
     a, i, dz = (column(index, n) for n in ("activity", "inertial_number", "delta_z"))
     good = np.isfinite(a) & np.isfinite(i) & (i > 0) & np.isfinite(dz)
     if not good.any():

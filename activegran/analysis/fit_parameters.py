@@ -32,7 +32,7 @@ def _parameters(table, rheo, rig, newt, qs, nsd, iso, cv, lim) -> dict:
     strain = column(table, "strain_averaged")
     short = int(np.sum(strain < MIN_STRAIN))
     if short:
-        warnings.append(f"{short} point(s) averaged over a strain < {MIN_STRAIN:g} (SPEC 6)")
+        warnings.append(f"{short} point(s) averaged over a strain < {MIN_STRAIN:g} (docs/model.md 6)")
     newt_by_a = {float(a): (f, g) for a, f, g in
                  zip(newt.activity, newt.fixed_slope_fits, newt.free_slope_fits, strict=True)}
     if not all(c in table for c in ORIENTATION_COLUMNS):
@@ -163,7 +163,7 @@ def _md(est: dict) -> str:
 def _markdown(p: dict, figures) -> str:
     lines = ["# activegran rheology report", "",
              (f"{p['n_points']} simulation points, {len(p['per_activity'])} activities. "
-              "Fits and choices: SPEC section 7; errors are 1-sigma from the fit covariance."),
+              "Fits and choices: docs/model.md section 7; errors are 1-sigma from the fit covariance."),
              ""]
     if p["warnings"]:
         lines += ["**Warnings**", ""] + [f"- {w}" for w in p["warnings"]] + [""]

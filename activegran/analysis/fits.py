@@ -1,4 +1,4 @@
-"""Rheology fits of the steady-state summaries (SPEC section 7).
+"""Rheology fits of the steady-state summaries (docs/model.md section 7).
 
 The input is the sweep index: a mapping of column name to a 1-D numpy array, one
 row per simulated ``(I, A)`` point (see :func:`activegran.analysis.report.load_index`).

@@ -1,4 +1,4 @@
-"""Least-squares fits and their result (SPEC section 7): the convention every fit follows.
+"""Least-squares fits and their result (docs/model.md section 7): the convention every fit follows.
 
 Fitting convention, used by every fit here: weighted least squares with 1-sigma
 errors taken from the covariance (``absolute_sigma=True``) when every point of a
@@ -141,7 +141,7 @@ def fit_line(x, y, err=None, names=("intercept", "slope")) -> FitResult:
 def line_root(x, y, err=None) -> FitResult:
     """Straight-line fit and where it crosses zero: ``root = -intercept / slope``.
 
-    The root's error propagates the intercept/slope covariance (SPEC 7: ``A_t``, ``phi_t``).
+    The root's error propagates the intercept/slope covariance (docs/model.md 7: ``A_t``, ``phi_t``).
     """
     names = ("intercept", "slope", "root")
     fit = fit_line(x, y, err)

@@ -1,4 +1,4 @@
-"""The isostaticity crossing: where the quasi-static ``delta_Z(A)`` changes sign (SPEC 6, 7).
+"""The isostaticity crossing: where the quasi-static ``delta_Z(A)`` changes sign (docs/model.md 6, 7).
 
 Pure numpy: no Taichi here.
 """
@@ -15,7 +15,7 @@ from activegran.analysis.tables import Table, by_activity, column, quasi_static
 def extrapolate_delta_z(index: Table, points: int = 3) -> dict[str, np.ndarray]:
     """Quasi-static ``delta_Z(A)``: per activity, ``delta_Z`` extrapolated to ``I -> 0``.
 
-    Documented choice (SPEC 7 asks for the quasi-static limit; sweeps reach a smallest I
+    Documented choice (docs/model.md 7 asks for the quasi-static limit; sweeps reach a smallest I
     that is not zero): a weighted straight line ``delta_Z = delta_Z_0 + c sqrt(I)`` through
     the ``points`` smallest inertial numbers of each activity (at least 2), whose intercept
     and its error are returned.  ``delta_Z`` is close to linear in ``sqrt(I)`` in our data
@@ -48,13 +48,13 @@ def extrapolate_delta_z(index: Table, points: int = 3) -> dict[str, np.ndarray]:
 
 
 class IsostaticityCrossing:
-    """Where the quasi-static ``delta_Z(A)`` changes sign (SPEC 6 and 7).
+    """Where the quasi-static ``delta_Z(A)`` changes sign (docs/model.md 6 and 7).
 
     The quasi-static values are those of :func:`extrapolate_delta_z` (``I -> 0``) when
     :meth:`compute_from_index` is used; the values at the smallest I are drawn beside them.
     Linear interpolation between the bracketing activities (see :func:`sign_changes`);
     all crossings are in ``crossings``; ``a_iso`` is the one where ``delta_Z`` turns from
-    negative (hyperstatic) to positive with growing A -- the loss of rigidity that SPEC 7
+    negative (hyperstatic) to positive with growing A -- the loss of rigidity that docs/model.md 7
     places near ``A_t`` -- the largest such if there are several (else the first crossing).
     """
 

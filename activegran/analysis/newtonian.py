@@ -1,4 +1,4 @@
-"""The Newtonian regime above ``A_t``: ``mu ~ a I`` (SPEC section 7).
+"""The Newtonian regime above ``A_t``: ``mu ~ a I`` (docs/model.md section 7).
 
 Pure numpy: no Taichi here.
 """
@@ -15,7 +15,7 @@ from activegran.analysis.tables import Table, by_activity, column
 
 
 class NewtonianRegime:
-    """Above ``A_t`` the flow is Newtonian, ``mu ~ a I``: fit ``a`` in log-log (SPEC 7).
+    """Above ``A_t`` the flow is Newtonian, ``mu ~ a I``: fit ``a`` in log-log (docs/model.md 7).
 
     For each activity ``A > A_t``, ``ln mu = ln a + s ln I`` is fitted with the slope
     fixed to ``s = 1`` (the primary ``a``) and, with at least 3 points, also free (``s``

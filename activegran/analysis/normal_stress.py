@@ -1,4 +1,4 @@
-"""The normal-stress difference ``delta_sigma(A) = c (A - A_t)`` (SPEC section 7).
+"""The normal-stress difference ``delta_sigma(A) = c (A - A_t)`` (docs/model.md section 7).
 
 Pure numpy: no Taichi here.
 """
@@ -14,7 +14,7 @@ from activegran.analysis.plotting import axes_or_new, error_bars, format_pm, leg
 
 
 class NormalStressDifference:
-    """``delta_sigma(A) = c (A - A_t)`` above ``A_t``, quasi-static values (SPEC 7).
+    """``delta_sigma(A) = c (A - A_t)`` above ``A_t``, quasi-static values (docs/model.md 7).
 
     ``c`` is fitted with ``A_t`` fixed at the rigidity-transition value; its error adds
     in quadrature the fit error and the propagated ``A_t`` error (``dc/dA_t``). As a

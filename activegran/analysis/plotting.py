@@ -33,7 +33,7 @@ def colour_scale(ax, values, label: str, log: bool = False, colorbar: bool = Tru
 
 
 def note_on_axes(ax, text: str) -> None:
-    """Write why a panel has nothing to show (graceful degradation, SPEC 7)."""
+    """Write why a panel has nothing to show (graceful degradation, docs/model.md 7)."""
     ax.text(0.5, 0.5, text, transform=ax.transAxes, ha="center", va="center", wrap=True,
             fontsize=9, color="0.3")
 

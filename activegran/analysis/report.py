@@ -1,4 +1,4 @@
-"""Rheology report: load the sweep index, run every SPEC 7 analysis, write files.
+"""Rheology report: load the sweep index, run every docs/model.md 7 analysis, write files.
 
 ``analyze(DIR, REPORT_DIR)`` (the entry point of ``activegran analyze DIR -o REPORT_DIR``)
 reads ``DIR/index.csv`` and writes into ``REPORT_DIR``: ``fit_parameters.csv``,
@@ -90,7 +90,7 @@ def make_report(index, out_dir, *, rheology: RheologyFits | None = None,
                 normal_stress: NormalStressDifference | None = None,
                 constant_volume: ConstantVolume | None = None,
                 fluidity_limit: FluidityLimit | None = None) -> Report:
-    """Run the SPEC 7 analyses on ``index`` and write the report into ``out_dir``.
+    """Run the docs/model.md 7 analyses on ``index`` and write the report into ``out_dir``.
 
     ``index`` is anything :func:`load_index` accepts. The keyword arguments are
     analysis objects configured through their ``__init__`` (defaults when None).
@@ -155,7 +155,7 @@ def make_report(index, out_dir, *, rheology: RheologyFits | None = None,
         figures.append((name, size, caption, draw))
 
     add("mu_of_i.png", (6, 4.5),
-        "Friction mu(I) per activity A with fits mu_c + Delta_mu / (1 + I_0/I) (SPEC 7).",
+        "Friction mu(I) per activity A with fits mu_c + Delta_mu / (1 + I_0/I) (docs/model.md 7).",
         lambda f: rheo.plot(f.add_subplot(), "mu"))
     add("phi_of_i.png", (6, 4.5),
         "Packing fraction phi(I) per activity with fits phi_c - b I.",

@@ -1,4 +1,4 @@
-"""The rheology of each activity: ``mu(I)`` and ``phi(I)`` fits (SPEC section 7, first item).
+"""The rheology of each activity: ``mu(I)`` and ``phi(I)`` fits (docs/model.md section 7, first item).
 
 Pure numpy/scipy: no Taichi here.
 """
@@ -17,12 +17,12 @@ from activegran.analysis.tables import Table, by_activity, column
 
 
 def phi_of_i(inertial_number, phi_c, b):
-    """SPEC 7: ``phi(I) = phi_c - b I``."""
+    """docs/model.md 7: ``phi(I) = phi_c - b I``."""
     return phi_c - b * np.asarray(inertial_number, float)
 
 
 def fit_phi_of_i(inertial_number, phi, phi_err=None, min_points: int = 2) -> FitResult:
-    """Fit ``phi(I) = phi_c - b I`` at fixed activity (SPEC 7)."""
+    """Fit ``phi(I) = phi_c - b I`` at fixed activity (docs/model.md 7)."""
     i, y, err = _clean(inertial_number, phi, phi_err)
     names = ("phi_c", "b")
     if np.unique(i).size < max(min_points, 2):
@@ -38,7 +38,7 @@ MU_NAMES = ("mu_c", "delta_mu", "i_0", "a")
 
 
 def mu_of_i(inertial_number, mu_c, delta_mu, i_0):
-    """SPEC 7: ``mu(I) = mu_c + Delta_mu / (1 + I_0 / I)``."""
+    """docs/model.md 7: ``mu(I) = mu_c + Delta_mu / (1 + I_0 / I)``."""
     return mu_c + delta_mu / (1.0 + i_0 / np.asarray(inertial_number, float))
 
 
@@ -49,7 +49,7 @@ def _mu_model(ln_i, mu_c, delta_mu, ln_i0):
 
 def fit_mu_of_i(inertial_number, mu, mu_err=None, min_points: int = 3,
                 log_i0_margin: float = 7.0) -> FitResult:
-    """Fit ``mu(I) = mu_c + Delta_mu / (1 + I_0 / I)`` at fixed activity (SPEC 7).
+    """Fit ``mu(I) = mu_c + Delta_mu / (1 + I_0 / I)`` at fixed activity (docs/model.md 7).
 
     Parametrised by ``(mu_c, Delta_mu, ln I_0)`` with ``mu_c, Delta_mu >= 0`` and
     ``ln I_0`` within ``log_i0_margin`` e-folds of the sampled ``ln I`` range. The
@@ -109,7 +109,7 @@ def fit_mu_of_i(inertial_number, mu, mu_err=None, min_points: int = 3,
 
 
 class RheologyFits:
-    """Per-activity fits of ``mu(I)`` and ``phi(I)`` (SPEC 7, first item).
+    """Per-activity fits of ``mu(I)`` and ``phi(I)`` (docs/model.md 7, first item).
 
     Parameters
     ----------

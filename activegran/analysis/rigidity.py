@@ -1,4 +1,4 @@
-"""The rigidity transition ``A_t``, where ``mu_c(A)`` falls to zero (SPEC section 7).
+"""The rigidity transition ``A_t``, where ``mu_c(A)`` falls to zero (docs/model.md section 7).
 
 Pure numpy: no Taichi here.
 """
@@ -12,7 +12,7 @@ from activegran.analysis.plotting import axes_or_new, error_bars, format_pm, leg
 
 
 class RigidityTransition:
-    """``A_t``: linear extrapolation of ``mu_c(A)`` to zero over its falling part (SPEC 7).
+    """``A_t``: linear extrapolation of ``mu_c(A)`` to zero over its falling part (docs/model.md 7).
 
     Point selection (documented choice): the plateau level is the mean ``mu_c`` of the
     ``plateau_points`` smallest activities; a point belongs to the falling part when its

@@ -1,4 +1,4 @@
-"""The sweep index (SPEC 6): its columns, and :func:`load_index` reading and validating it.
+"""The sweep index (docs/model.md 6): its columns, and :func:`load_index` reading and validating it.
 
 Pure numpy: no Taichi here.
 """
@@ -12,10 +12,10 @@ from pathlib import Path
 
 import numpy as np
 
-# Columns of the sweep index (SPEC 6); each of ERROR_COLUMNS has a ``NAME_err`` companion.
+# Columns of the sweep index (docs/model.md 6); each of ERROR_COLUMNS has a ``NAME_err`` companion.
 ERROR_COLUMNS = ("mu", "phi", "coordination", "sliding_fraction", "delta_z", "delta_sigma",
                  "frac_dz2")
-# orientation statistics (SPEC 6): e-x axis and e-v angle [deg], NaN when undetermined
+# orientation statistics (docs/model.md 6): e-x axis and e-v angle [deg], NaN when undetermined
 # (amplitude not above the noise floor), their raw values, amplitudes and floors
 ORIENTATION_COLUMNS = ("axis_ex", "axis_ex_err", "axis_ex_raw", "amp_ex", "amp_ex_floor",
                        "angle_ev", "angle_ev_err", "angle_ev_raw", "amp_ev", "amp_ev_floor")
@@ -25,7 +25,7 @@ REQUIRED_COLUMNS = (("inertial_number", "activity") + ERROR_COLUMNS
                     + ORIENTATION_COLUMNS + ("strain_averaged",))
 HISTOGRAM_COLUMN = "dz_hist"  # per-grain delta_Z counts over bin edges -3..3 (JSON list in CSV)
 HISTOGRAM_RANGE = (-3.0, 3.0)
-MIN_STRAIN = 100.0  # SPEC 6: average over a strain of at least 100
+MIN_STRAIN = 100.0  # docs/model.md 6: average over a strain of at least 100
 
 
 # --------------------------------------------------------------------------- loading

@@ -1,4 +1,4 @@
-"""The sweep index as a table, and its series (SPEC section 7).
+"""The sweep index as a table, and its series (docs/model.md section 7).
 
 The sweep index is a mapping of column name to a 1-D numpy array, one row per
 simulated ``(I, A)`` point (see :func:`activegran.analysis.report.load_index`).
@@ -58,7 +58,7 @@ def by_inertial_number(index: Table) -> list[tuple[float, dict[str, np.ndarray]]
 
 
 def quasi_static(index: Table) -> dict[str, np.ndarray]:
-    """The quasi-static limit: for each activity the row with the smallest ``I`` (SPEC 7)."""
+    """The quasi-static limit: for each activity the row with the smallest ``I`` (docs/model.md 7)."""
     series = by_activity(index)
     if not series:
         return {name: np.asarray(col)[:0] for name, col in index.items()}

@@ -17,6 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
+from activegran import geometry
 from activegran.frame import Frame
 from activegran.render import colormap
 from activegran.render.layout import check_frame, periodic_images
@@ -41,7 +42,7 @@ def kymograph_line(frame: Frame, width: int) -> np.ndarray:
     radius = 0.5 * np.asarray(frame.diameter, dtype=float)
     # Only disks near the line (or, in a cell thinner than a disk, near its edges) can cover it.
     y = np.asarray(frame.position, dtype=float)[:, 1]
-    y = y - frame.box.ly * np.floor(y / frame.box.ly + 0.5)
+    y = geometry.periodic(y, frame.box.ly)
     near = np.flatnonzero((np.abs(y) < radius) | (np.abs(y) > 0.5 * frame.box.ly - radius))
     centre, source = periodic_images(frame.position[near], radius[near], frame.box)
     source = near[source]

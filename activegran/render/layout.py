@@ -47,7 +47,7 @@ def periodic_images(position, reach, box: Box):
     source = np.concatenate([index, below, above])
     row = np.concatenate([np.zeros(index.size), np.ones(below.size), -np.ones(above.size)])
     x = wrapped[source, 0] + row * offset
-    x -= lx * np.floor((x + 0.5 * lx) / lx)
+    x = geometry.periodic(x, lx)
     y = wrapped[source, 1] + row * ly
     keep = np.abs(y) < 0.5 * ly + reach[source]
     source, x, y = source[keep], x[keep], y[keep]

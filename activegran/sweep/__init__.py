@@ -3,7 +3,7 @@
 ``activegran sweep SWEEP.toml DIR`` (or ``python -m activegran.sweep SWEEP.toml DIR``)
 runs every point of the sweep file that ``DIR`` does not hold yet and keeps
 ``DIR/index.csv`` (one row per finished point) up to date; ``activegran analyze DIR``
-turns that index into the SPEC 7 report.
+turns that index into the docs/model.md 7 report.
 
 Sweep file (TOML)::
 
@@ -128,22 +128,11 @@ from .spec import (
 )
 from .worker import CHECKPOINT_EVERY, CLAIM_WAIT_S, run_group
 
-
-def __getattr__(name):
-    """``add_analyze_parser`` and ``analyze_main`` live in :mod:`activegran.analysis.cli`
-    (imported on first use: it imports the analysis, with scipy)."""
-    if name in ("add_analyze_parser", "analyze_main"):
-        from ..analysis import cli
-
-        return getattr(cli, name)
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
-
-
 __all__ = [
     "CHECKPOINT_EVERY", "CLAIM_WAIT_S", "COMPILE_S", "DEFAULT_BATCH", "DEFAULT_RATE", "EXECUTORS",
     "HISTOGRAM", "IN_USE_WAIT_S", "LOCK_NAME", "MAX_POINTS", "MAX_WORKERS", "SLURM_INT_MAX",
     "LocalExecutor", "Point", "SlurmExecutor", "SlurmOptions", "Sweep", "SweepError",
-    "SweepOptions", "SweepReport", "add_analyze_parser", "add_sweep_parser", "analyze_main",
+    "SweepOptions", "SweepReport", "add_sweep_parser",
     "cpu_count", "estimate", "from_dict", "group_checkpoint", "group_lock", "held_groups",
     "index_row", "inspect_run_file", "load", "main", "particle_steps", "plan_groups",
     "point_id", "points_in_use", "preparation_steps", "resolve_options", "run", "run_group",
