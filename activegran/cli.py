@@ -201,8 +201,8 @@ def _config(args) -> int:
 def main(argv=None) -> int:
     args = _parser().parse_args(argv)
     from .backend import BackendError
+    from .errors import Interrupted, SimulationError
     from .io import RunFileError
-    from .simulation import Interrupted, SimulationError
 
     try:
         if args.command == "run":

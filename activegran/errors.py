@@ -40,3 +40,15 @@ def show(value, limit: int = 80) -> str:
 
 
 __all__ = ["joined", "one_line", "one_line_text", "show"]
+
+
+class SimulationError(RuntimeError):
+    """The dynamics went wrong (one-line message naming step, system and cause)."""
+
+
+class Interrupted(KeyboardInterrupt):
+    """SIGINT/SIGTERM stopped a run after a checkpoint (``str``: what to do next)."""
+
+    def __init__(self, message: str, signum: int = 2):   # SIGINT
+        super().__init__(message)
+        self.signum = signum

@@ -40,7 +40,7 @@ import numpy as np
 from . import backend, checkpoint, geometry, health, observables, operations, units
 from .config import Config, check_batch, from_dict
 from .engine import MODE_COMPRESS, MODE_SHEAR, Engine, EngineParameters
-from .errors import one_line
+from .errors import Interrupted, SimulationError, one_line  # noqa: F401 (API)
 from .frame import Box, Frame
 from .observables import INSTANT
 from .operations import DZ_BINS, Track, default_operations  # noqa: F401 (DZ_BINS: API)
@@ -51,18 +51,6 @@ SUMMARY_KEYS = (
     "delta_z", "delta_sigma", "axis_ex", "amp_ex", "amp_ex_floor", "angle_ev", "amp_ev",
     "amp_ev_floor", "frac_dz2", "sigma_yy", "kinetic_yy", "mu_kinetic", "strain_averaged",
 )
-
-
-class SimulationError(RuntimeError):
-    """The dynamics went wrong (one-line message naming step, system and cause)."""
-
-
-class Interrupted(KeyboardInterrupt):
-    """SIGINT/SIGTERM stopped the run after a checkpoint (``str``: what to do next)."""
-
-    def __init__(self, message: str, signum: int = signal.SIGINT):
-        super().__init__(message)
-        self.signum = signum
 
 
 class Simulation:

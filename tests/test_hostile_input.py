@@ -826,5 +826,7 @@ def test_sweep_dry_run_names_damaged_point_files_in_one_line(tmp_path_factory, g
     make_damaged(case, good_run, d / "points" / f"{ids[0]}.h5")
     rc, out, err = check_cli(["sweep", sweep_file, d, "--dry-run"], allowed=(0,))
     lines = out.splitlines()
-    assert len(lines) == len(ids) + 1 and err == ""
+    # stderr: nothing, or the one-line note that a point file has the old schema
+    assert len(lines) == len(ids) + 1 and len(err.splitlines()) <= 1
+    assert err == "" or (err.startswith("activegran: note:") and "schema version 1" in err)
     assert lines[0].startswith(ids[0]) and lines[0].endswith(("todo", ")"))
