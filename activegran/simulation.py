@@ -38,6 +38,7 @@ from pathlib import Path
 import numpy as np
 
 from . import backend, checkpoint, geometry, health, observables, operations, units
+from .checkpoint import signals_noted
 from .config import Config, check_batch, from_dict
 from .engine import MODE_COMPRESS, MODE_SHEAR, Engine, EngineParameters
 from .errors import Interrupted, SimulationError, one_line  # noqa: F401 (API)
@@ -210,7 +211,7 @@ class Simulation:
         self.checkpoint_path = Path(checkpoint) if checkpoint is not None else None
         self.checkpoint_every = float(checkpoint_every)
         self._last_checkpoint = _time.perf_counter()
-        with checkpoint.signals_noted(self):
+        with signals_noted(self):   # (the argument "checkpoint" hides the module here)
             try:
                 operations.open_writers(self)
                 if not self.prepared:
