@@ -52,3 +52,23 @@ def make_engine(x, u, diameter, box, *, shear_rate=0.0, stiffness=1e4, restituti
 @pytest.fixture
 def engine_factory():
     return make_engine
+
+
+TINY_RUN_GRAINS = 40
+
+
+@pytest.fixture(scope="session")
+def tiny_run_file(tmp_path_factory):
+    """One tiny active run file (N = 40, A = 0.5, strain 0.3: 4 frames, 15 kymograph lines)
+    for the tests that read, render or export run files."""
+    from activegran import config
+    from activegran.simulation import Simulation
+
+    path = tmp_path_factory.mktemp("tiny_run") / "run.h5"
+    cfg = config.load(None, {
+        "system.particles": TINY_RUN_GRAINS, "flow.inertial_number": 0.1, "flow.activity": 0.5,
+        "run.strain": 0.3, "run.transient_strain": 0.0, "preparation.duration": 2.0,
+        "run.frame_interval": 0.1, "run.kymograph_interval": 0.02,
+    })
+    Simulation(cfg).run(outputs=[str(path)])
+    return path

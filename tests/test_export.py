@@ -13,22 +13,15 @@ from activegran.export import INSTALL, into_tilted_box, quaternion
 
 gsd_hoomd = pytest.importorskip("gsd.hoomd", reason="gsd not installed: pip install 'activegran[gsd]'")
 
-N = 40
+from tests.conftest import TINY_RUN_GRAINS  # noqa: E402
+
+N = TINY_RUN_GRAINS
 F32 = dict(rtol=2e-6, atol=2e-6)   # GSD keeps particle data in single precision
 
 
 @pytest.fixture(scope="module")
-def run_file(tmp_path_factory):
-    from activegran.simulation import Simulation
-
-    path = tmp_path_factory.mktemp("export") / "run.h5"
-    cfg = config.load(None, {
-        "system.particles": N, "flow.inertial_number": 0.1, "flow.activity": 0.5,
-        "run.strain": 0.3, "run.transient_strain": 0.0, "preparation.duration": 2.0,
-        "run.frame_interval": 0.1, "run.kymograph_interval": 0.02,
-    })
-    Simulation(cfg).run(outputs=[str(path)])
-    return path
+def run_file(tiny_run_file):
+    return tiny_run_file
 
 
 @pytest.fixture(scope="module")

@@ -12,23 +12,15 @@ import pytest
 from activegran import config, io
 from activegran.render import commands, video
 from activegran.render.raster import SnapshotRenderer
+from tests.conftest import TINY_RUN_GRAINS  # noqa: E402
 
-N = 40
+N = TINY_RUN_GRAINS
 WIDTH = 320
 
 
 @pytest.fixture(scope="module")
-def run_file(tmp_path_factory):
-    from activegran.simulation import Simulation
-
-    path = tmp_path_factory.mktemp("render_cli") / "run.h5"
-    cfg = config.load(None, {
-        "system.particles": N, "flow.inertial_number": 0.1, "run.strain": 0.3,
-        "run.transient_strain": 0.0, "preparation.duration": 2.0, "run.frame_interval": 0.1,
-        "run.kymograph_interval": 0.02,
-    })
-    Simulation(cfg).run(outputs=[str(path)])
-    return path
+def run_file(tiny_run_file):
+    return tiny_run_file
 
 
 @pytest.fixture(scope="module")
