@@ -32,9 +32,6 @@ MODE_COMPRESS = 0  # isotropic pressure control, no shear, no activity (docs/mod
 MODE_SHEAR = 1     # Lees-Edwards shear, barostat on L_y, activity on (docs/model.md 4)
 
 
-
-
-
 def loop_chunk(iterations: int, threads: int) -> int:
     """Iterations a thread takes of a parallel grain loop: one contiguous chunk each, at least
     512 (Taichi's own CPU loop splitting, which backend.init switches off, did the same)."""
