@@ -307,9 +307,7 @@ def _check_run_file(f: RunFile, p: Path):
         raise RunFileError(f"{p} has an activegran schema version that is not an integer: not an "
                            "activegran run file, or a damaged one")
     schema = int(schema)
-    if schema in OLD_SCHEMAS:
-        note(f"{p} has schema version {schema}, {OLD_SCHEMAS[schema]}")
-    elif schema != SCHEMA_VERSION:
+    if schema != SCHEMA_VERSION and schema not in OLD_SCHEMAS:
         raise RunFileError(
             f"{p} has schema version {schema}; this activegran reads version {SCHEMA_VERSION}: "
             "read it with the activegran that wrote it"
@@ -317,6 +315,8 @@ def _check_run_file(f: RunFile, p: Path):
     missing = [m for m in REQUIRED_MEMBERS if m not in f]
     if missing:
         raise RunFileError(f"{p} is damaged or incomplete: it has no /{', /'.join(missing)}")
+    if schema in OLD_SCHEMAS:   # readable: said once, after every reason to refuse it
+        note(f"{p} has schema version {schema}, {OLD_SCHEMAS[schema]}")
 
 
 def note(message: str):
