@@ -33,6 +33,9 @@ INSTANT = (
     "box_ly",
 )
 
+DZ_BINS = np.linspace(-3.0, 3.0, 25)   # per-grain delta_Z histogram (docs/model.md 6)
+DZ_NEAR_TWO = 0.25                      # |delta_Z_i - 2| below this counts as "near 2"
+
 # orientation statistics: (key, histogram, harmonic order) -- e vs x is axial, e vs v polar
 ORIENTATION = (("axis_ex", "x", 2), ("angle_ev", "v", 1))
 
@@ -139,7 +142,7 @@ def steady_state(cfg, track) -> dict:
              (("x", t.hist_x), ("v", t.hist_v))}
     out.update(orientation_summary(hists["x"], hists["v"], cfg.system.particles, blocks))
     dz = np.array([t.dz_hist[k] for k in keep]).reshape(len(keep), -1)
-    out["dz_hist"] = dz.sum(axis=0) if keep else np.zeros(24, dtype=np.int64)
+    out["dz_hist"] = dz.sum(axis=0) if keep else np.zeros(len(DZ_BINS) - 1, dtype=np.int64)
     strains = [t.samples[k]["strain"] for k in keep]
     out["strain_averaged"] = float(strains[-1] - cfg.run.transient_strain) if strains else 0.0
     out["samples"] = len(keep)

@@ -24,9 +24,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from . import observables
-
-DZ_BINS = np.linspace(-3.0, 3.0, 25)   # per-grain delta_Z histogram (docs/model.md 6)
-DZ_NEAR_TWO = 0.25                      # |delta_Z_i - 2| below this counts as "near 2"
+from .observables import DZ_BINS, DZ_NEAR_TWO  # noqa: F401 (DZ_BINS: API)
 
 
 @dataclass
