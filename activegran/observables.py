@@ -36,8 +36,10 @@ INSTANT = (
 DZ_BINS = np.linspace(-3.0, 3.0, 25)   # per-grain delta_Z histogram (docs/model.md 6)
 DZ_NEAR_TWO = 0.25                      # |delta_Z_i - 2| below this counts as "near 2"
 
-# orientation statistics: (key, histogram, harmonic order) -- e vs x is axial, e vs v polar
-ORIENTATION = (("axis_ex", "x", 2), ("angle_ev", "v", 1))
+# orientation statistics: (key, amplitude key, histogram, harmonic order, label, symmetry)
+# -- e vs x is axial, e vs v polar
+ORIENTATION = (("axis_ex", "amp_ex", "x", 2, "axis e-x  ", "axial, mod 180"),
+               ("angle_ev", "amp_ev", "v", 1, "angle e-v ", "polar"))
 
 
 def from_means(mean, pressure: float) -> dict:
@@ -91,10 +93,9 @@ def orientation_summary(hists_x, hists_v, grains: int, blocks: int) -> dict:
     bins = np.shape(hists_x)[-1]
     centres = angle_centres(bins)
     hists = {"x": hists_x, "v": hists_v}
-    for key, which, order in ORIENTATION:
+    for key, amp, which, order, _, _ in ORIENTATION:
         r = stats.orientation(np.reshape(hists[which], (-1, bins)), centres[which], order,
                               grains, blocks)
-        amp = key.replace("axis_", "amp_").replace("angle_", "amp_")
         out.update({key: r["angle"], f"{key}_err": r["error"], f"{key}_raw": r["raw"],
                     amp: r["amplitude"], f"{amp}_floor": r["floor"], f"{key}_note": r["note"]})
     return out
@@ -104,9 +105,7 @@ def orientation_text(summary: dict) -> list[str]:
     """Lines for a run's closing summary: each angle with error, amplitude and floor, or
     why it is undetermined."""
     lines = []
-    for key, label, what in (("axis_ex", "axis e-x  ", "axial, mod 180"),
-                             ("angle_ev", "angle e-v ", "polar")):
-        amp = key.replace("axis_", "amp_").replace("angle_", "amp_")
+    for key, amp, _, _, label, what in ORIENTATION:
         a, e = summary.get(key, np.nan), summary.get(f"{key}_err", np.nan)
         tail = (f"amplitude {summary.get(amp, np.nan):.3g}, noise floor "
                 f"{summary.get(amp + '_floor', np.nan):.3g}")
