@@ -18,10 +18,12 @@ through the phases for many steps in one launch (same numbers, bit for bit):
    (position shift and velocity jump), then the cell grid
 5. per grain, systems that rebuild (:meth:`NeighbourList.build`): Verlet lists with their
    stored images, tangential history carried over
-6. per block of grains (:meth:`Engine._forces`, the law in :mod:`activegran.contact`):
-   contact forces from both sides of each pair (each grain writes only its own force,
-   torque and history: no float atomics), active force, second half kick, per-block
-   partial sums of stress, contacts, momentum and kinetic stress
+6. per block of grains, two loops (:meth:`Engine._pairs`, :meth:`Engine._forces`, the law in
+   :mod:`activegran.contact`): each listed pair once, by its lower-numbered grain, its force
+   and moments stored in that grain's slot, with the contact stress; then each grain gathers
+   its pairs' forces in the order of its row (each grain writes only its own force, torque
+   and history: no float atomics), adds the active force, takes the second half kick and
+   the per-block partial sums of contacts, momentum and kinetic stress
 7. per system (:meth:`Engine._totals`): totals of the partial sums in a fixed order
    (deterministic for any thread count), instantaneous observables and their running sums.
 
@@ -37,7 +39,7 @@ import taichi as ti
 
 from . import backend
 from .config import PARALLEL
-from .contact import elastic_energy_half, law_from
+from .contact import elastic_energy, law_from
 from .neighbours import FLAG_CELL_OVERFLOW, FLAG_NEIGHBOUR_OVERFLOW  # noqa: F401 (API)
 from .observables import INSTANT  # noqa: F401 (API)
 from .phases import MODE_COMPRESS, MODE_SHEAR, NQ, NRAW, Phases, Q, R, loop_chunk  # noqa: F401
@@ -155,6 +157,8 @@ class Engine(Phases):
                     for i in range(self.N):
                         self.neighbours.build(b, i)
                 for blk in range(self.NB):
+                    self._pairs(b, blk, True)
+                for blk in range(self.NB):
                     self._forces(b, blk, True)
                 self._totals(b)
 
@@ -165,6 +169,7 @@ class Engine(Phases):
         self._phase_decide(False)
         self._phase_bin()
         self._phase_lists()
+        self._phase_pairs(True)
         self._phase_forces(True)
         self._phase_totals()
 
@@ -174,6 +179,7 @@ class Engine(Phases):
         self._phase_decide(True)
         self._phase_bin()
         self._phase_lists()
+        self._phase_pairs(False)
         self._phase_forces(False)
         self._phase_totals()
 
@@ -213,12 +219,13 @@ class Engine(Phases):
                     ang = ti.atan2(e[0] * v[1] - e[1] * v[0], e.dot(v))  # angle from e to v
                     kv = ti.min(ti.cast((ang + math.pi) / two_pi * bins, ti.i32), bins - 1)
                     ti.atomic_add(self.hist_v[b, kv], 1)
-                # elastic energy, half of each contact from each side
+                # elastic energy of each contact, from its lower-numbered grain (which
+                # holds the history)
                 for k in range(self.neighbours.nb_n[b, i]):
                     j, dr, _ = self.neighbours.pair(b, i, k, self.x[b, i])
                     ov = 0.5 * (self.diameter[b, i] + self.diameter[b, j]) - dr.norm()
-                    if ov > 0.0:
-                        energy += elastic_energy_half(law, ov, self.neighbours.xi[b, i, k])
+                    if j > i and ov > 0.0:
+                        energy += elastic_energy(law, ov, self.neighbours.xi[b, i, k])
             self.obs_partial[b, blk, 0] = energy
 
     @ti.kernel
@@ -278,6 +285,7 @@ class Engine(Phases):
                 raise ValueError(f"checkpoint field {k} has shape {a.shape}, the engine "
                                  f"{shape}: not a checkpoint of this batch")
             f.from_numpy(a)
+        self.neighbours.derive()
 
     def elastic_energy(self) -> np.ndarray:
         return self.obs_partial.to_numpy()[:, :, 0].sum(axis=1)
