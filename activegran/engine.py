@@ -154,8 +154,6 @@ class Engine(Phases):
                 if self.neighbours.need_rebuild[b]:
                     for i in range(self.N):
                         self.neighbours.bin(b, i)
-                    for i in range(self.N):
-                        self.neighbours.build(b, i)
                 for blk in range(self.NB):
                     self._pairs(b, blk, True)
                 for blk in range(self.NB):
@@ -168,7 +166,6 @@ class Engine(Phases):
         self._phase_drift()
         self._phase_decide(False)
         self._phase_bin()
-        self._phase_lists()
         self._phase_pairs(True)
         self._phase_forces(True)
         self._phase_totals()
@@ -178,7 +175,6 @@ class Engine(Phases):
         """Rebuild the lists and re-evaluate forces at the present state (no motion)."""
         self._phase_decide(True)
         self._phase_bin()
-        self._phase_lists()
         self._phase_pairs(False)
         self._phase_forces(False)
         self._phase_totals()

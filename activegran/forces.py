@@ -1,9 +1,10 @@
-"""Phase 6 of a step, in two loops over blocks of grains: (a) each listed pair once, by its
-lower-numbered grain (the law of :mod:`activegran.contact`), its force and moments stored in
-that grain's slot, and the per-block partial sums of the contact stress; (b) each grain
-gathers the forces of its pairs in the fixed order of its row (deterministic for any thread
-count: no float atomics), adds the active force, takes the second half kick and the
-per-block partial sums of contacts, momentum and kinetic stress."""
+"""Phases 5 and 6 of a step, in two loops over blocks of grains: (a) the block's Verlet rows
+where they are rebuilt (phase 5), then each listed pair once, by its lower-numbered grain (the
+law of :mod:`activegran.contact`), its force and moments stored in that grain's slot, and the
+per-block partial sums of the contact stress; (b) each grain gathers the forces of its pairs
+in the fixed order of its row (deterministic for any thread count: no float atomics), adds
+the active force, takes the second half kick and the per-block partial sums of contacts,
+momentum and kinetic stress."""
 
 import taichi as ti
 
@@ -32,11 +33,14 @@ class ForcePhase:
 
     @ti.func
     def _pairs(self, b, blk, advance: ti.template()):
-        """Phase 6a of block blk of system b: the pairs (i, j > i) of its grains, each
-        evaluated once; the pair's force on i and moments go to i's slot, the contact stress
-        and the largest overlap to the block's partial sums.  In a step that rebuilt the
-        lists, the slots of partners j < i learn where j's row lists i.  ``advance``: a real
-        step (history grows by v_t dt); otherwise forces at the present state only."""
+        """Phases 5 and 6a of block blk of system b: the Verlet rows of its grains where the
+        system rebuilds its lists (:meth:`NeighbourList.build`: a grain's own row only), then
+        the pairs (i, j > i) of its grains, each evaluated once; the pair's force on i and
+        moments go to i's slot, the contact stress and the largest overlap to the block's
+        partial sums.  ``advance``: a real step (history grows by v_t dt); otherwise forces
+        at the present state only."""
+        for i in range(blk * self.BS, ti.min((blk + 1) * self.BS, self.N)):
+            self.neighbours.build(b, i)
         if self.running[b]:
             nl = self.neighbours
             rate = self.shear_rate[b]
@@ -45,7 +49,6 @@ class ForcePhase:
             step_dt = 0.0
             if ti.static(advance):
                 step_dt = self.time_step[None]
-            rebuilt = nl.need_rebuild[b]
             ovl = 0.0
             s = ti.Vector([0.0, 0.0, 0.0, 0.0])
             for i in range(blk * self.BS, ti.min((blk + 1) * self.BS, self.N)):
@@ -54,10 +57,7 @@ class ForcePhase:
                 radius_i = 0.5 * self.diameter[b, i]
                 mi = self.mass[b, i]
                 for k in range(nl.nb_n[b, i]):
-                    j = nl.nb[b, i, k]
-                    if j < i:
-                        if rebuilt:
-                            nl.mirror[b, i, k] = nl.slot_of(b, j, i)
+                    if nl.nb[b, i, k] < i:
                         continue
                     j, dr, kimg = nl.pair(b, i, k, ri)
                     radius_j = 0.5 * self.diameter[b, j]
@@ -93,11 +93,12 @@ class ForcePhase:
     def _forces(self, b, blk, advance: ti.template()):
         """Phase 6b of block blk of system b: each grain's force and torque from its row's
         pairs (its own slot for j > i, the mirror slot of j's row for j < i: ``-f``, the
-        torque of the same sign), the active force, the second half kick (``advance``),
-        contacts, sliding contacts, delta_Z and the partial sums of momentum and kinetic
-        stress."""
+        torque of the same sign; in a step that rebuilt the lists the mirror slots are looked
+        up first), the active force, the second half kick (``advance``), contacts, sliding
+        contacts, delta_Z and the partial sums of momentum and kinetic stress."""
         if self.running[b]:
             nl = self.neighbours
+            rebuilt = nl.need_rebuild[b]
             dt = self.time_step[None]
             rate = self.shear_rate[b]
             fa = self.force_now[b]
@@ -118,6 +119,8 @@ class ForcePhase:
                             f += nl.pair_force[b, i, k]
                             tq -= nl.pair_moment[b, i, k][0]
                     else:
+                        if rebuilt:
+                            nl.mirror[b, i, k] = nl.slot_of(b, j, i)
                         m = nl.mirror[b, i, k]
                         if m >= 0:
                             state = ti.cast(nl.pair_state[b, j, m], ti.i32)

@@ -27,14 +27,19 @@ _R = {name: k for k, name in enumerate(_RAW)}
 NRAW = len(_RAW)
 R = SimpleNamespace(**_R)
 
+# grains a force block (phase 6) on the CPU: measured against 1, 3, 16, 256 and 1000 in one
+# process (docs/performance.md), 10-13 % faster than blocks of 1-3 grains
+CPU_BLOCK = 64
+
 MODE_COMPRESS = 0  # isotropic pressure control, no shear, no activity (docs/model.md 4b)
 MODE_SHEAR = 1     # Lees-Edwards shear, barostat on L_y, activity on (docs/model.md 4)
 
 
-def loop_chunk(iterations: int, threads: int) -> int:
-    """Iterations a thread takes of a parallel grain loop: one contiguous chunk each, at least
-    512 (Taichi's own CPU loop splitting, which backend.init switches off, did the same)."""
-    return max(512, -(-iterations // max(1, threads)))
+def loop_chunk(iterations: int, threads: int, grains: int = 1) -> int:
+    """Iterations (of ``grains`` grains each) a thread takes of a parallel loop: one contiguous
+    chunk each, at least 512 grains (Taichi's own CPU loop splitting, which backend.init
+    switches off, did the same)."""
+    return max(-(-512 // grains), -(-iterations // max(1, threads)))
 
 
 @ti.data_oriented
@@ -49,16 +54,15 @@ class Phases(ForcePhase):
         self.params = params
         block_size = params.block_size
         if block_size is None:
-            # a thread's share of a grain loop is at least 512 iterations (loop_chunk): keep
-            # B * N / block_size >= 2048 so that the per-block loop runs in parallel, and
-            # blocks as large as that allows (fewer partial sums to add in phase 7).
-            block_size = max(1, (B * N) // 2048) if backend.current_arch() == "cpu" else 32
+            # on the CPU, blocks of CPU_BLOCK grains whatever the batch: few partial sums to
+            # write and add (phase 7), and the same sums in both parallel modes
+            block_size = CPU_BLOCK if backend.current_arch() == "cpu" else 32
         self.BS = int(block_size)
         self.NB = (N + self.BS - 1) // self.BS
         # the "grains" loops on the CPU: one chunk of grains (blocks) a thread (backend.init)
         self.threads = backend.cpu_threads() if backend.current_arch() == "cpu" else 0
         self.chunk_grains = loop_chunk(B * N, self.threads)
-        self.chunk_blocks = loop_chunk(B * self.NB, self.threads)
+        self.chunk_blocks = loop_chunk(B * self.NB, self.threads, self.BS)
         self.dt = float(params.time_step)
         self.pressure = float(params.pressure)
         # contact constants and time step live in fields: changing them needs no recompile
@@ -184,10 +188,8 @@ class Phases(ForcePhase):
             self._forces(k // self.NB, k % self.NB, advance)
         elif ti.static(phase == "drift"):
             self._drift(k // self.N, k % self.N)
-        elif ti.static(phase == "bin"):
-            self.neighbours.bin(k // self.N, k % self.N)
         else:
-            self.neighbours.build(k // self.N, k % self.N)
+            self.neighbours.bin(k // self.N, k % self.N)
 
     @ti.func
     def _serial(self, phase: ti.template(), force_rebuild: ti.template()):
@@ -329,10 +331,6 @@ class Phases(ForcePhase):
     @ti.func
     def _phase_bin(self):
         self._each("bin", False)
-
-    @ti.func
-    def _phase_lists(self):
-        self._each("list", False)
 
     @ti.func
     def _phase_pairs(self, advance: ti.template()):
