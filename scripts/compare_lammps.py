@@ -1,4 +1,4 @@
-"""activegran against LAMMPS (GRANULAR): the same passive model, run side by side (docs/performance.md).
+"""activegran against LAMMPS (GRANULAR, BROWNIAN): the same model, run side by side (docs/performance.md).
 
     python scripts/compare_lammps.py                          # throughput, N = 1000, 1 and 2 cores
     python scripts/compare_lammps.py --physics --strain 4     # + mu, phi, Z of both at I = 0.1
@@ -19,7 +19,12 @@ LAMMPS is an optional benchmark / validation dependency, never a runtime one:
 4. ``--physics``: shears both from the same packing over ``--strain`` and prints the steady-state
    ``mu``, ``phi``, ``Z`` (and ``sigma_yy/P``) of both with block-average errors.
 
-Passive only (A = 0): LAMMPS has no self-propulsion here.
+Active runs (``--set flow.activity=A``): stock LAMMPS runs the same active model with
+``atom_style hybrid sphere dipole`` (the dipole is the body axis e_i, unit length, exported from
+activegran's orientations), ``fix nve/sphere update dipole disc`` (the axis turns with the spin)
+and ``fix propel/self dipole F`` (BROWNIAN package: f = F e_i, F = A P d) with ``fix_modify ...
+virial no``, so that the active force adds nothing to the pressure the barostat holds, as in
+activegran.
 """
 
 from __future__ import annotations
@@ -49,11 +54,12 @@ class CompareError(RuntimeError):
 
 # ----------------------------------------------------------------------------- config
 def base_overrides(args) -> dict:
-    """activegran config overrides shared by both codes (passive, the asked N, I, seed)."""
+    """activegran config overrides shared by both codes (passive unless --set, the asked N, I, seed)."""
     from activegran.config import parse_override
 
     over = {"system.particles": args.particles, "flow.inertial_number": args.inertial_number,
-            "flow.activity": 0.0, "system.seed": args.seed, "engine.arch": "cpu"}
+            "flow.activity": 0.0, "system.seed": args.seed, "engine.arch": "cpu"}   # --set may
+    # change the activity: both codes then run the active model
     over.update(dict(parse_override(s) for s in args.set))  # --set wins (and is then checked)
     return over
 
@@ -90,6 +96,7 @@ def worker(spec: dict) -> dict:
     if spec.get("packing"):
         fr = sim.frame(0)
         np.savez(spec["packing"], x=fr.position, u=fr.velocity, omega=e.omega.to_numpy()[0],
+                 theta=e.theta.to_numpy()[0],
                  diameter=fr.diameter, box=np.array([fr.box.lx, fr.box.ly, fr.box.offset]),
                  phi=float(prep["area_fraction"][0]), z=float(prep["coordination"][0]),
                  p=float(prep["pressure"][0]))
@@ -202,8 +209,9 @@ def find_mpirun(lmp: str, explicit: str | None) -> str | None:
     return shutil.which("mpirun") or shutil.which("mpiexec")
 
 
-def check_lammps(lmp: str) -> str:
-    """Version line; raises if GRANULAR or fix deform/pressure (EXTRA-FIX) is missing."""
+def check_lammps(lmp: str, active: bool = False) -> str:
+    """Version line; raises if GRANULAR or fix deform/pressure (EXTRA-FIX) is missing, or (an
+    active run) fix propel/self (BROWNIAN) or the dipole atom style."""
     try:
         proc = subprocess.run([lmp, "-h"], capture_output=True, text=True, timeout=120)
     except OSError as exc:
@@ -211,9 +219,13 @@ def check_lammps(lmp: str) -> str:
     text = proc.stdout
     if "Large-scale Atomic/Molecular" not in text:
         raise CompareError(f"{lmp} -h did not answer like LAMMPS: {INSTALL_HINT}")
-    for style in ("granular", "deform/pressure", "contact/atom", "enforce2d"):
+    styles = ("granular", "deform/pressure", "contact/atom", "enforce2d")
+    if active:
+        styles += ("propel/self", "dipole", "hybrid")
+    for style in styles:
         if not re.search(rf"(^|\s){re.escape(style)}(\s|$)", text, re.M):
-            raise CompareError(f"{lmp} lacks the style {style!r} (GRANULAR / EXTRA-FIX packages): "
+            raise CompareError(f"{lmp} lacks the style {style!r} (GRANULAR / EXTRA-FIX / "
+                               f"BROWNIAN / DIPOLE packages): "
                                f"{INSTALL_HINT}")
     m = re.search(r"Large-scale Atomic/Molecular Massively Parallel Simulator - (.+)", text)
     return m.group(1).strip() if m else "unknown version"
@@ -229,8 +241,9 @@ def diameter_types(diam, d_min, d_max, bins):
 
 
 def write_data(path: Path, packing: dict, cfg, rate: float, bins: int):
-    """LAMMPS data file (atom_style sphere, triclinic with xy = Lees-Edwards offset) of the
-    activegran packing, velocities plus the affine profile u_x = gamma_dot y."""
+    """LAMMPS data file (atom_style sphere, or hybrid sphere dipole with the body axes as unit
+    dipoles in an active run; triclinic with xy = Lees-Edwards offset) of the activegran
+    packing, velocities plus the affine profile u_x = gamma_dot y."""
     x, u, omega, diam = packing["x"], packing["u"], packing["omega"], packing["diameter"]
     lx, ly, offset = (float(v) for v in packing["box"])
     types, centres = diameter_types(diam, cfg.system.diameter_min, cfg.system.diameter_max, bins)
@@ -239,10 +252,18 @@ def write_data(path: Path, packing: dict, cfg, rate: float, bins: int):
              f"{cfg.flow.inertial_number:g}); density column is per volume and reset by set density/disc",
              "", f"{len(diam)} atoms", f"{len(centres)} atom types", "",
              f"{-lx / 2:.16g} {lx / 2:.16g} xlo xhi", f"{-ly / 2:.16g} {ly / 2:.16g} ylo yhi",
-             "-0.5 0.5 zlo zhi", f"{offset:.16g} 0 0 xy xz yz", "", "Atoms # sphere", ""]
-    # id type diameter density x y z  (LAMMPS wraps periodic coordinates on reading)
-    lines += [f"{i + 1} {types[i]} {diam[i]:.16g} {rho:.16g} {x[i, 0]:.16g} {x[i, 1]:.16g} 0"
-              for i in range(len(diam))]
+             "-0.5 0.5 zlo zhi", f"{offset:.16g} 0 0 xy xz yz", ""]
+    if cfg.flow.activity > 0:
+        # id type x y z diameter density q mux muy muz (hybrid sphere dipole)
+        th = packing["theta"]
+        lines += ["Atoms # hybrid sphere dipole", ""]
+        lines += [f"{i + 1} {types[i]} {x[i, 0]:.16g} {x[i, 1]:.16g} 0 {diam[i]:.16g} {rho:.16g} 0 "
+                  f"{math.cos(th[i]):.16g} {math.sin(th[i]):.16g} 0" for i in range(len(diam))]
+    else:
+        # id type diameter density x y z  (LAMMPS wraps periodic coordinates on reading)
+        lines += ["Atoms # sphere", ""]
+        lines += [f"{i + 1} {types[i]} {diam[i]:.16g} {rho:.16g} {x[i, 0]:.16g} {x[i, 1]:.16g} 0"
+                  for i in range(len(diam))]
     lines += ["", "Velocities", ""]
     lines += [f"{i + 1} {u[i, 0] + rate * x[i, 1]:.16g} {u[i, 1]:.16g} 0 0 0 {omega[i]:.16g}"
               for i in range(len(diam))]
@@ -283,7 +304,7 @@ def pair_coefficients(cfg, derived, centres) -> tuple[list[str], str]:
 
 def lammps_input(cfg, derived, centres, *, warmup: int, steps: int, physics: bool,
                  sample_steps: int = 0, area: float = 0.0) -> str:
-    """The LAMMPS input of the model of docs/model.md 2-5 (passive) with activegran's parameters.
+    """The LAMMPS input of the model of docs/model.md 2-5 with activegran's parameters.
 
     Lees-Edwards: triclinic box, ``fix deform/pressure ... xy erate/rescale gamma_dot`` (the tilt
     grows at gamma_dot * L_y(t), the current height, as activegran's offset) with ``remap v``
@@ -291,21 +312,25 @@ def lammps_input(cfg, derived, centres, *, warmup: int, steps: int, physics: boo
     ``comm_modify vel yes``).  Barostat: ``y pressure P gain`` with gain = 1/(K T_b), i.e.
     dL_y/dt = L_y (P_yy - P)/(K T_b), on the virial (contact) stress (``fix_modify press``), or
     contact + kinetic (temp/deform) with ``barostat.stress = total``.  Locostat: ``fix momentum``
-    every step (activegran relaxes v_cm over 8e-4 tau, near pinning).
+    every step (activegran relaxes v_cm over 8e-4 tau, near pinning).  Activity: unit dipoles
+    as body axes turned by ``nve/sphere update dipole``, ``propel/self dipole F`` with its virial
+    off (the barostat holds the contact stress, as activegran's).
     """
+    active = cfg.flow.activity > 0
     rate = derived.shear_rate
     gain = 1.0 / (cfg.barostat.modulus * cfg.flow.pressure * derived.barostat_time)
     coeffs, _ = pair_coefficients(cfg, derived, centres)
     L = [
-        "# generated by scripts/compare_lammps.py: activegran's passive model (docs/model.md 2-5) in LAMMPS",
+        "# generated by scripts/compare_lammps.py: activegran's model (docs/model.md 2-5) in LAMMPS",
         f"# N = {cfg.system.particles}, I = {cfg.flow.inertial_number:g}, gamma_dot = {rate:.6g}, "
         f"P = {cfg.flow.pressure:g}, k_n = {cfg.contact.stiffness:g}, "
         f"k_t = {derived.tangential_stiffness:g}, "
         f"mu_p = {cfg.contact.friction:g}, e = {cfg.contact.restitution:g} "
-        f"({cfg.contact.damping_calibration}), dt = {derived.time_step:.6g}",
+        f"({cfg.contact.damping_calibration}), dt = {derived.time_step:.6g}, "
+        f"A = {cfg.flow.activity:g} (F = {derived.active_force:.6g})",
         "units           lj",
         "dimension       2",
-        "atom_style      sphere",
+        "atom_style      hybrid sphere dipole" if active else "atom_style      sphere",
         "boundary        p p p",
         "comm_modify     vel yes",
         "read_data       packing.data",
@@ -315,9 +340,13 @@ def lammps_input(cfg, derived, centres, *, warmup: int, steps: int, physics: boo
         "neigh_modify    delay 0 every 1 check yes",
         "pair_style      granular",
         *coeffs,
-        "fix             integrate all nve/sphere disc   # M = m d^2/8",
+        "fix             integrate all nve/sphere update dipole disc   # M = m d^2/8" if active
+        else "fix             integrate all nve/sphere disc   # M = m d^2/8",
         "fix             plane all enforce2d",
     ]
+    if active:
+        L += [f"fix             propel all propel/self dipole {derived.active_force:.16g}",
+              "fix_modify      propel virial no   # the active force is not in the pressure"]
     if cfg.locostat.enabled:
         L.append("fix             locostat all momentum 1 linear 1 1 0")
     L.append("compute         pvir all pressure NULL virial   # contact stress, compression > 0")
@@ -423,8 +452,9 @@ def print_throughput(rows: list[dict]):
 
 
 def print_physics(ag: dict, lm: dict, cfg, strain: float, transient: float):
-    print(f"\npassive steady state: I = {cfg.flow.inertial_number:g}, N = {cfg.system.particles}, "
-          f"strain {strain:g} (averaged after {transient:g}), same initial packing")
+    print(f"\nsteady state (A = {cfg.flow.activity:g}): I = {cfg.flow.inertial_number:g}, "
+          f"N = {cfg.system.particles}, strain {strain:g} (averaged after {transient:g}), "
+          "same initial packing")
     print(f"{'':<12} {'activegran':>20} {'LAMMPS':>20} {'difference':>12}")
 
     def pm(d, k):
@@ -455,7 +485,7 @@ def parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0],
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--particles", "-N", type=int, default=1000, help="number of disks (default 1000)")
-    p.add_argument("--inertial-number", "-I", type=float, default=0.1, help="passive I (default 0.1)")
+    p.add_argument("--inertial-number", "-I", type=float, default=0.1, help="inertial number I (default 0.1)")
     p.add_argument("--steps", type=int, default=0,
                    help="timed steps per throughput case (default: 5e6/N, 5000 at N = 1000)")
     p.add_argument("--warmup", type=int, default=1000, help="sheared steps before timing (default 1000)")
@@ -486,8 +516,6 @@ def parser() -> argparse.ArgumentParser:
 
 
 def check_args(args, cfg):
-    if cfg.flow.activity != 0.0:
-        raise CompareError("passive only: LAMMPS has no active force here (flow.activity must be 0)")
     if cfg.engine.arch != "cpu":
         raise CompareError("the comparison runs activegran on the CPU (engine.arch = cpu)")
     if args.physics and not 0 <= args.transient < args.strain:
@@ -510,7 +538,7 @@ def main(argv=None) -> int:
     cfg = load_config(over)
     check_args(args, cfg)
     lmp = find_lammps(args.lmp)
-    version = check_lammps(lmp)
+    version = check_lammps(lmp, active=cfg.flow.activity > 0)
     mpirun = find_mpirun(lmp, args.mpirun)
     if max(args.ranks) > 1 and not mpirun:
         raise CompareError(f"--ranks {max(args.ranks)} needs mpirun, which was not found: {INSTALL_HINT}")

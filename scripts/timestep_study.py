@@ -1,0 +1,168 @@
+"""The time-step study: steady-state rheology and binary-collision restitution against dt.
+
+    activegran sweep scripts/sweeps/timestep.toml runs/timestep    # the sheared points
+    python scripts/timestep_study.py runs/timestep                   # the table (markdown)
+    python scripts/timestep_study.py --restitution-only              # the collisions alone
+
+For every (I, A) of the sweep and every time step dt = f t_c (``run.time_step_fraction``,
+t_c the undamped collision time of the lightest pair), the seeds' mean of mu, phi, Z, delta_Z
+and delta_sigma with its error (the points' block errors combined, sqrt(sum err^2) / n), and
+whether it agrees with the smallest time step of the sweep: |x_f - x_ref| <= 2 sqrt(err_f^2 +
+err_ref^2) for every observable of every (I, A).  The restitution is that of a head-on
+collision of two grains of the lightest pair (the shortest contact, the worst case) and of two
+mean grains, with the default contact law and calibration, through the engine itself.  The
+largest fraction that agrees everywhere is the one to use (docs/model.md "Time step").
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import math
+import sys
+from collections import defaultdict
+from pathlib import Path
+
+import numpy as np
+
+OBSERVABLES = ("mu", "phi", "coordination", "delta_z", "delta_sigma")
+LABELS = {"mu": "mu", "phi": "phi", "coordination": "Z", "delta_z": "delta_Z",
+          "delta_sigma": "delta_sigma"}
+AGREE_SIGMAS = 2.0
+
+
+def restitution(fraction: float, diameter: float, speed: float = 0.5) -> float:
+    """Head-on restitution of two grains of ``diameter`` (default config otherwise) at
+    dt = fraction * t_c: relative speed out over relative speed in."""
+    from activegran import backend, config, units
+    from activegran.engine import MODE_SHEAR, Engine, EngineParameters
+
+    backend.ensure()
+    cfg = config.load(overrides={"run.time_step_fraction": fraction})
+    d = units.derive(cfg)
+    box = (12.0, 12.0)
+    e = Engine(1, 2, EngineParameters(**units.engine_settings(cfg, d, box)))
+    mass = cfg.system.density * math.pi * diameter**2 / 4
+    gap = 0.02 * diameter
+    e.x.from_numpy(np.array([[[-0.5 * diameter - gap, 0.0], [0.5 * diameter + gap, 0.0]]]))
+    e.u.from_numpy(np.array([[[speed, 0.0], [-speed, 0.0]]]))
+    e.diameter.from_numpy(np.full((1, 2), diameter))
+    e.mass.from_numpy(np.full((1, 2), mass))
+    e.inertia.from_numpy(np.full((1, 2), mass * diameter**2 / 8))
+    e.set_box(0, *box)
+    e.set_system(0, mode=MODE_SHEAR, running=1, shear_rate=0.0, force_target=0.0,
+                 force_now=0.0, baro_coef=0.0, loco_time=0.0, ramp_strain=0.0)
+    e.init_system_sums()
+    e.refresh()
+    # the approach (2 gap at 2 speed) and a contact of about t_c of this pair, twice over
+    t_pair = math.pi * math.sqrt(mass / 2 / cfg.contact.stiffness)
+    e.advance(int(math.ceil((2 * gap / (2 * speed) + 2 * t_pair) / d.time_step)) + 10)
+    u = e.u.to_numpy()[0]
+    if e.contacts.to_numpy().sum():
+        raise RuntimeError("the pair is still in contact: advance longer")
+    return float((u[1, 0] - u[0, 0]) / (2 * speed))
+
+
+def read_points(sweep: Path) -> list[dict]:
+    """The done points of the sweep's index.csv, each with its time-step fraction."""
+    from activegran import config, units
+
+    index = sweep / "index.csv"
+    if not index.is_file():
+        raise SystemExit(f"timestep_study: {index} not found: run "
+                         f"'activegran sweep scripts/sweeps/timestep.toml {sweep}' first")
+    t_c = units.collision_time(config.load())
+    rows = []
+    with index.open() as fh:
+        for row in csv.DictReader(fh):
+            r = {k: float(row[k]) for k in ("inertial_number", "activity", "time_step")}
+            for k in OBSERVABLES:
+                r[k], r[k + "_err"] = float(row[k]), float(row[k + "_err"])
+            r["fraction"] = round(r["time_step"] / t_c, 4)
+            r["strain"] = float(row["strain_averaged"])
+            rows.append(r)
+    return rows
+
+
+def combine(rows: list[dict]) -> dict:
+    """{(I, A): {fraction: {obs: (mean, err), "n": seeds, "strain": per seed}}}."""
+    groups = defaultdict(list)
+    for r in rows:
+        groups[r["inertial_number"], r["activity"], r["fraction"]].append(r)
+    out: dict = defaultdict(dict)
+    for (i, a, f), members in groups.items():
+        cell = {"n": len(members), "strain": min(m["strain"] for m in members)}
+        for k in OBSERVABLES:
+            v = np.array([m[k] for m in members])
+            e = np.array([m[k + "_err"] for m in members])
+            cell[k] = (float(v.mean()), float(np.sqrt(np.sum(e**2)) / len(v)))
+        out[i, a][f] = cell
+    return out
+
+
+def agreement(table: dict) -> dict:
+    """{fraction: [disagreements]} against the smallest fraction of each (I, A)."""
+    verdict = defaultdict(list)
+    for (i, a), cells in table.items():
+        ref_f = min(cells)
+        ref = cells[ref_f]
+        for f, cell in cells.items():
+            verdict[f]
+            for k in OBSERVABLES:
+                (x, ex), (y, ey) = cell[k], ref[k]
+                if abs(x - y) > AGREE_SIGMAS * math.hypot(ex, ey):
+                    verdict[f].append(f"{LABELS[k]} at I = {i:g}, A = {a:g}: {x:.4f} +- {ex:.4f}"
+                                      f" against {y:.4f} +- {ey:.4f} at t_c/{1 / ref_f:.0f}")
+    return dict(verdict)
+
+
+def markdown(table: dict, collisions: dict) -> str:
+    lines = []
+    if table:
+        lines = ["| I | A | dt | seeds x strain | " + " | ".join(LABELS[k] for k in OBSERVABLES)
+                 + " |", "|---|---|---|---|" + "---|" * len(OBSERVABLES)]
+    for (i, a) in sorted(table):
+        for f in sorted(table[i, a]):
+            c = table[i, a][f]
+            vals = " | ".join(f"{c[k][0]:.4f} +- {c[k][1]:.4f}" for k in OBSERVABLES)
+            lines.append(f"| {i:g} | {a:g} | t_c/{1 / f:.0f} | {c['n']} x {c['strain']:.1f} | {vals} |")
+        lines.append("")
+    lines += ["| dt | restitution, lightest pair | restitution, mean pair |", "|---|---|---|"]
+    for f in sorted(collisions):
+        lo, mean = collisions[f]
+        lines.append(f"| t_c/{1 / f:.0f} | {lo:.4f} | {mean:.4f} |")
+    return "\n".join(lines)
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("sweep", nargs="?", type=Path, help="the time-step sweep's directory")
+    p.add_argument("--restitution-only", action="store_true")
+    args = p.parse_args(argv)
+    from activegran import config
+
+    cfg = config.load()
+    fractions = (0.01, 0.02, 0.04, 0.0667)
+    table = {}
+    if not args.restitution_only:
+        if args.sweep is None:
+            p.error("give the sweep directory (or --restitution-only)")
+        table = combine(read_points(args.sweep))
+        fractions = sorted({f for cells in table.values() for f in cells})
+    collisions = {f: (restitution(f, cfg.system.diameter_min), restitution(f, 1.0))
+                  for f in fractions}
+    print(f"target restitution e = {cfg.contact.restitution} "
+          f"(contact.damping_calibration = {cfg.contact.damping_calibration})\n")
+    print(markdown(table, collisions))
+    if table:
+        verdict = agreement(table)
+        print()
+        for f in sorted(verdict):
+            bad = verdict[f]
+            print(f"t_c/{1 / f:.0f}: " + ("agrees with the smallest time step everywhere" if not bad
+                                          else f"{len(bad)} disagreement(s): " + "; ".join(bad)))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
