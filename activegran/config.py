@@ -107,7 +107,7 @@ class RunSection:
 
     strain: float = _p(20.0, lo=0.0, lo_open=True, hi=1e7, doc="total shear strain")
     transient_strain: float = _p(5.0, lo=0.0, doc="strain discarded before averaging")
-    time_step_fraction: float = _p(0.02, lo=0.0, hi=0.5, lo_open=True, doc="dt / t_c")
+    time_step_fraction: float = _p(0.04, lo=0.0, hi=0.5, lo_open=True, doc="dt / t_c")
     observable_interval: float = _p(0.02, lo=0.0, lo_open=True, doc="strain between samples")
     frame_interval: float = _p(1.0, lo=0.0, lo_open=True, doc="strain between saved frames")
     kymograph_interval: float = _p(0.05, lo=0.0, lo_open=True, doc="strain between kymograph lines")

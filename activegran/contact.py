@@ -116,11 +116,10 @@ def pair_force(law, share, dr, radius_i, radius_j, du, dp, wi, wj, mi, mj, xi, d
     pair's tangential history; dt: its increment's time step (0: evaluate only).  With
     ``n = r_ij/|r_ij|``, ``t = (-n_y, n_x)`` and lever arms ``a = d/2 - share * delta/2``,
     the relative tangential velocity at the contact point is
-    ``v_t = du . t - (w_i a_i + w_j a_j)``.  Returns ``(f_ij, a_i f_t, a_j f_t, xi_new,
-    sliding, overlap delta)``: the force on j is ``-f_ij`` and the torques on i and j are
-    ``-a_i f_t`` and ``-a_j f_t`` (the same sign: seen from j, both ``t`` and ``du`` turn
-    over, so ``v_t``, the history and ``f_t`` are the same numbers).  The moments are handed
-    out as products, which the caller subtracts.
+    ``v_t = du . t - (w_i a_i + w_j a_j)``.  Returns ``(f_ij, a_i f_t, xi_new, sliding,
+    overlap delta)``: the torque on i is ``-a_i f_t`` (handed out as the product, which the
+    caller subtracts: kernels are compiled with fast math, and the same expressions keep the
+    same rounding).
     """
     dist2 = dr.norm_sqr()
     touch = radius_i + radius_j
@@ -134,10 +133,11 @@ def pair_force(law, share, dr, radius_i, radius_j, du, dp, wi, wj, mi, mj, xi, d
     vt = du.dot(t) - (wi * arm_i + wj * arm_j)
     m_eff = mi * mj / (mi + mj)
     fn, ft, xi_new, sliding = evaluate(law, touch - dist, dp.dot(n), vt, m_eff, xi, dt)
-    return fn * n + ft * t, arm_i * ft, arm_j * ft, xi_new, sliding, touch - dist
+    return fn * n + ft * t, arm_i * ft, xi_new, sliding, touch - dist
 
 
 @ti.func
-def elastic_energy(law, overlap, xi):
-    """The elastic energy of a touching pair, k_n delta^2/2 + k_t xi^2/2."""
-    return 0.5 * law.normal_stiffness * overlap * overlap + 0.5 * law.tangential_stiffness * xi**2
+def elastic_energy_half(law, overlap, xi):
+    """Half the elastic energy of a touching pair, k_n delta^2/2 + k_t xi^2/2 (each side of
+    the pair adds its half)."""
+    return 0.25 * law.normal_stiffness * overlap * overlap + 0.25 * law.tangential_stiffness * xi**2

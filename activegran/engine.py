@@ -16,14 +16,12 @@ through the phases for many steps in one launch (same numbers, bit for bit):
 3. per system (:meth:`NeighbourList.decide`): rebuild decision from the skin criterion
 4. per grain, systems that rebuild (:meth:`NeighbourList.bin`): Lees-Edwards wrap
    (position shift and velocity jump), then the cell grid
-5. per grain, systems that rebuild (:meth:`NeighbourList.build`): Verlet lists with their
-   stored images, tangential history carried over
-6. per block of grains, two loops (:meth:`Engine._pairs`, :meth:`Engine._forces`, the law in
-   :mod:`activegran.contact`): each listed pair once, by its lower-numbered grain, its force
-   and moments stored in that grain's slot, with the contact stress; then each grain gathers
-   its pairs' forces in the order of its row (each grain writes only its own force, torque
-   and history: no float atomics), adds the active force, takes the second half kick and
-   the per-block partial sums of contacts, momentum and kinetic stress
+5. and 6. per block of grains (:meth:`Engine._forces`, the law in :mod:`activegran.contact`):
+   in systems that rebuild, the block's Verlet lists with their stored images, tangential
+   history carried over (:meth:`NeighbourList.build`); then contact forces from both sides of
+   each pair (each grain writes only its own force, torque and history: no float atomics),
+   active force, second half kick, per-block partial sums of stress, contacts, momentum and
+   kinetic stress
 7. per system (:meth:`Engine._totals`): totals of the partial sums in a fixed order
    (deterministic for any thread count), instantaneous observables and their running sums.
 
@@ -39,7 +37,7 @@ import taichi as ti
 
 from . import backend
 from .config import PARALLEL
-from .contact import elastic_energy, law_from
+from .contact import elastic_energy_half, law_from
 from .neighbours import FLAG_CELL_OVERFLOW, FLAG_NEIGHBOUR_OVERFLOW  # noqa: F401 (API)
 from .observables import INSTANT  # noqa: F401 (API)
 from .phases import MODE_COMPRESS, MODE_SHEAR, NQ, NRAW, Phases, Q, R, loop_chunk  # noqa: F401
@@ -49,8 +47,9 @@ STEPS_PER_LAUNCH = 256
 GRAINS_PER_LAUNCH = 2_000_000
 # grains one thread steps in the time the thread hand-offs of one "grains" step cost
 # (measured on a 2-core VM with B = 1: one thread in "systems" mode and two in "grains" mode
-# are equally fast at N of about 6000; docs/performance.md)
-HANDOFF_GRAINS = 3000
+# are equally fast between N = 3e4 and 1e5 (1.31e7 / 1.25e7 particle-steps/s at 3e4, 1.10e7 /
+# 1.29e7 at 1e5), so the crossover N = 2 HANDOFF_GRAINS is put at 4e4; docs/performance.md)
+HANDOFF_GRAINS = 20000
 
 
 @dataclass(frozen=True)
@@ -155,8 +154,6 @@ class Engine(Phases):
                     for i in range(self.N):
                         self.neighbours.bin(b, i)
                 for blk in range(self.NB):
-                    self._pairs(b, blk, True)
-                for blk in range(self.NB):
                     self._forces(b, blk, True)
                 self._totals(b)
 
@@ -166,7 +163,6 @@ class Engine(Phases):
         self._phase_drift()
         self._phase_decide(False)
         self._phase_bin()
-        self._phase_pairs(True)
         self._phase_forces(True)
         self._phase_totals()
 
@@ -175,7 +171,6 @@ class Engine(Phases):
         """Rebuild the lists and re-evaluate forces at the present state (no motion)."""
         self._phase_decide(True)
         self._phase_bin()
-        self._phase_pairs(False)
         self._phase_forces(False)
         self._phase_totals()
 
@@ -215,13 +210,12 @@ class Engine(Phases):
                     ang = ti.atan2(e[0] * v[1] - e[1] * v[0], e.dot(v))  # angle from e to v
                     kv = ti.min(ti.cast((ang + math.pi) / two_pi * bins, ti.i32), bins - 1)
                     ti.atomic_add(self.hist_v[b, kv], 1)
-                # elastic energy of each contact, from its lower-numbered grain (which
-                # holds the history)
+                # elastic energy, half of each contact from each side
                 for k in range(self.neighbours.nb_n[b, i]):
                     j, dr, _ = self.neighbours.pair(b, i, k, self.x[b, i])
                     ov = 0.5 * (self.diameter[b, i] + self.diameter[b, j]) - dr.norm()
-                    if j > i and ov > 0.0:
-                        energy += elastic_energy(law, ov, self.neighbours.xi[b, i, k])
+                    if ov > 0.0:
+                        energy += elastic_energy_half(law, ov, self.neighbours.xi[b, i, k])
             self.obs_partial[b, blk, 0] = energy
 
     @ti.kernel
@@ -281,7 +275,6 @@ class Engine(Phases):
                 raise ValueError(f"checkpoint field {k} has shape {a.shape}, the engine "
                                  f"{shape}: not a checkpoint of this batch")
             f.from_numpy(a)
-        self.neighbours.derive()
 
     def elastic_energy(self) -> np.ndarray:
         return self.obs_partial.to_numpy()[:, :, 0].sum(axis=1)

@@ -7,8 +7,8 @@ the periodic image above is displaced by ``(offset, ly)`` and moves at
 ``(shear_rate*ly, 0)``.
 
 Each function exists twice: a numpy twin (used by io, render, analysis and the
-tests) and a ``ti.func`` used inside kernels (``taichi_funcs()``); the image
-displacement of a listed pair is exactly antisymmetric (``r_ji = -r_ij``).
+tests) and a ``ti.func`` used inside kernels (``taichi_funcs()``), written to
+give bit-identical answers from both sides of a pair.
 """
 
 from __future__ import annotations

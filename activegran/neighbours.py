@@ -17,11 +17,7 @@ engine's step (engine phases 3-5):
   pairs that stay listed carried over.
 
 Between builds, :meth:`pair` gives ``r_ij`` through the stored image: exactly ``-r_ji`` from
-the other side.  The rows are symmetric (j lists i when i lists j) but each pair is evaluated
-once, by its lower-numbered grain, whose slot holds the pair's tangential history and, each
-step, its force and moments (``pair_*``); the higher-numbered grain reads them through
-``mirror``, the slot of its partner's row that lists it (set at the first force evaluation
-after a build, :meth:`slot_of`).
+the other side, so each pair is evaluated identically from both sides.
 """
 
 import math
@@ -32,8 +28,6 @@ from .geometry import taichi_funcs
 
 FLAG_NEIGHBOUR_OVERFLOW = 1
 FLAG_CELL_OVERFLOW = 2
-# fields recomputed, not kept in checkpoints: each step's pair results, and the mirror slots
-DERIVED = ("pair_force", "pair_moment", "pair_state", "mirror")
 
 
 @ti.data_oriented
@@ -74,15 +68,6 @@ class NeighbourList:
         self.nb_k_new = ti.field(i8, shape=(B, N, self.C))
         self.nb_m_new = ti.field(i8, shape=(B, N, self.C))
         self.xi_new = ti.field(f64, shape=(B, N, self.C))
-        # per pair, in the lower-numbered grain's slot: this step's force on that grain and the
-        # moments a_i f_t, a_j f_t (one AOS record), and 0: apart, 1: touching, 2: sliding;
-        # in the higher-numbered grain's slot: where its partner's row lists it
-        self.pair_force = ti.Vector.field(2, f64)
-        self.pair_moment = ti.Vector.field(2, f64)
-        self.pair_state = ti.field(i8)
-        ti.root.dense(ti.ijk, (B, N, self.C)).place(self.pair_force, self.pair_moment,
-                                                    self.pair_state)
-        self.mirror = ti.field(i32, shape=(B, N, self.C))
         self.cell_n = ti.field(i32, shape=(B, self.cells))
         self.cell_p = ti.field(i32, shape=(B, self.cells, self.cell_cap))
         self.need_rebuild = per_system(i32)
@@ -96,30 +81,9 @@ class NeighbourList:
         self._geo = taichi_funcs()
 
     def fields(self) -> dict:
-        """The fields that hold the lists' state (not the per-step pair results, nor
-        ``mirror``, which :meth:`derive` recomputes from the rows)."""
         from taichi.lang.field import Field
 
-        return {k: v for k, v in vars(self).items()
-                if isinstance(v, Field) and k not in DERIVED}
-
-    @ti.kernel
-    def derive(self):
-        """``mirror`` from the rows (after the rows were loaded from a checkpoint)."""
-        for b, i in ti.ndrange(self.e.B, self.e.N):
-            for k in range(self.nb_n[b, i]):
-                j = self.nb[b, i, k]
-                if j < i:
-                    self.mirror[b, i, k] = self.slot_of(b, j, i)
-
-    @ti.func
-    def slot_of(self, b, j, i):
-        """The slot of grain j's row that lists i (-1: none; the rows are symmetric)."""
-        slot = -1
-        for m in range(self.nb_n[b, j]):
-            if self.nb[b, j, m] == i:
-                slot = m
-        return slot
+        return {k: v for k, v in vars(self).items() if isinstance(v, Field)}
 
     @ti.func
     def moved(self, b, i, d):

@@ -14,7 +14,7 @@ import taichi as ti
 from . import backend
 from .contact import LAW_CONSTANTS, law_values
 from .control import active_amplitude, box_scale, relaxed_share
-from .forces import GRAIN_SUMS, PAIR_SUMS, ForcePhase
+from .forces import ForcePhase
 from .neighbours import NeighbourList
 from .observables import INSTANT
 
@@ -22,13 +22,14 @@ _Q = {name: k for k, name in enumerate(INSTANT)}
 NQ = len(INSTANT)
 Q = SimpleNamespace(**_Q)  # Q.sigma_xx: column of that observable
 # raw partial sums per block (phase 6)
-_RAW = PAIR_SUMS + GRAIN_SUMS
+_RAW = ("s_xx", "s_xy", "s_yx", "s_yy", "contacts", "sliding", "p_x", "p_y",
+        "k_xx", "k_xy", "k_yy", "k_rot")
 _R = {name: k for k, name in enumerate(_RAW)}
 NRAW = len(_RAW)
 R = SimpleNamespace(**_R)
 
-# grains a force block (phase 6) on the CPU: measured against 1, 3, 16, 256 and 1000 in one
-# process (docs/performance.md), 10-13 % faster than blocks of 1-3 grains
+# grains a force block (phase 6) on the CPU: measured in one process against blocks of 1, 3,
+# 16, 256 and 1000 grains (docs/performance.md): 10-17 % faster than the 1-3 of before
 CPU_BLOCK = 64
 
 MODE_COMPRESS = 0  # isotropic pressure control, no shear, no activity (docs/model.md 4b)
@@ -167,7 +168,7 @@ class Phases(ForcePhase):
         On the CPU each thread takes one contiguous chunk (see backend.init)."""
         items = self.B * self.N
         chunk = self.chunk_grains
-        if ti.static(phase in ("pairs", "forces")):
+        if ti.static(phase == "forces"):
             items = self.B * self.NB
             chunk = self.chunk_blocks
         if ti.static(self.threads > 0):
@@ -182,9 +183,7 @@ class Phases(ForcePhase):
 
     @ti.func
     def _one(self, phase: ti.template(), advance: ti.template(), k):
-        if ti.static(phase == "pairs"):
-            self._pairs(k // self.NB, k % self.NB, advance)
-        elif ti.static(phase == "forces"):
+        if ti.static(phase == "forces"):
             self._forces(k // self.NB, k % self.NB, advance)
         elif ti.static(phase == "drift"):
             self._drift(k // self.N, k % self.N)
@@ -292,10 +291,10 @@ class Phases(ForcePhase):
             area = self.lx[b] * self.ly[b]
             mtot = self.total_mass[b]
             vx, vy = raw[R.p_x] / mtot, raw[R.p_y] / mtot
-            # contact stress s_ab = (1/S) sum_{pairs i<j} f_ij^a r_ij^b
+            # contact stress s_ab = (1/2S) sum_i sum_j f_ij^a r_ij^b
             for q, r in ti.static(((Q.sigma_xx, R.s_xx), (Q.sigma_xy, R.s_xy),
                                    (Q.sigma_yx, R.s_yx), (Q.sigma_yy, R.s_yy))):
-                self.inst[b, q] = raw[r] / area
+                self.inst[b, q] = raw[r] / (2 * area)
             # kinetic stress (1/S) sum_i m v^a v^b with the non-affine v
             self.inst[b, Q.kinetic_xx] = (raw[R.k_xx] - mtot * vx * vx) / area
             self.inst[b, Q.kinetic_xy] = (raw[R.k_xy] - mtot * vx * vy) / area
@@ -331,10 +330,6 @@ class Phases(ForcePhase):
     @ti.func
     def _phase_bin(self):
         self._each("bin", False)
-
-    @ti.func
-    def _phase_pairs(self, advance: ti.template()):
-        self._each("pairs", advance)
 
     @ti.func
     def _phase_forces(self, advance: ti.template()):

@@ -44,8 +44,9 @@ def fluidity(inertial_number, activity, mu):
 # outgoing speed is then higher than the standard e.  "exact" picks b such that the
 # clipped model restitutes e (cf. Schwager & Poeschel, Phys. Rev. E 2007).  The time
 # integration adds an error of first order in dt that depends on where in a step the
-# contact begins: for e = 0.1 and dt = t_c/50 the restitution of a head-on collision
-# lies within about +-8 % of e (tests/test_contact.py converges it to 1 %).
+# contact begins: for e = 0.1 and dt = t_c/100 ... t_c/15 the restitution of a head-on
+# collision lies within about +-12 % of e (docs/model.md "Time step"; tests/test_contact.py
+# converges it to 1 %).
 
 
 def _trajectory(b: float, t: np.ndarray):

@@ -431,6 +431,15 @@ def lammps_physics(workdir: Path, cfg, derived, transient: float) -> dict:
 
 
 # ----------------------------------------------------------------------------- report
+def median_rows(runs: list[list[dict]]) -> list[dict]:
+    """The rows of the first round with each rate the median over the rounds (and all rates)."""
+    out = []
+    for k, row in enumerate(runs[0]):
+        rates = [r[k]["rate"] for r in runs]
+        out.append(dict(row, rate=float(np.median(rates)), rates=rates))
+    return out
+
+
 def print_throughput(rows: list[dict]):
     lam = {r["count"]: r["rate"] for r in rows if r["code"] == "LAMMPS"}
     print(f"\n{'code':<11} {'cores':>5} {'how':<32} {'N':>7} {'B':>4} {'particle-steps/s':>17} "
@@ -496,6 +505,8 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--workers", type=_ints, default=[],
                    help="also run each --batches case as this many concurrent single-threaded "
                         "activegran processes (a sweep's local executor), e.g. 2")
+    p.add_argument("--repeat", type=int, default=1,
+                   help="rounds of the throughput cases; the table gives each rate's median")
     p.add_argument("--physics", action="store_true", help="also compare mu, phi, Z in steady state")
     p.add_argument("--no-throughput", action="store_true", help="skip the timing (with --physics)")
     p.add_argument("--strain", type=float, default=4.0, help="sheared strain of --physics (default 4)")
@@ -520,6 +531,8 @@ def check_args(args, cfg):
         raise CompareError("the comparison runs activegran on the CPU (engine.arch = cpu)")
     if args.physics and not 0 <= args.transient < args.strain:
         raise CompareError(f"--transient {args.transient} must lie in [0, --strain {args.strain})")
+    if args.repeat < 1:
+        raise CompareError(f"--repeat {args.repeat}: give at least 1")
     if any(w < 2 for w in args.workers):
         raise CompareError("--workers counts concurrent processes: each must be >= 2")
     if args.no_throughput and not args.physics:
@@ -564,7 +577,16 @@ def main(argv=None) -> int:
     with open(workdir / "activegran.log", "a") as log:
         try:
             if not args.no_throughput:
-                results["throughput"] = throughput(args, cfg, d, over, steps, lmp, mpirun, workdir, log)
+                runs = []
+                for k in range(args.repeat):
+                    if args.repeat > 1:
+                        print(f"\nround {k + 1} of {args.repeat}", flush=True)
+                    runs.append(throughput(args, cfg, d, over, steps, lmp, mpirun, workdir, log))
+                results["throughput"] = median_rows(runs)
+                results["rounds"] = runs
+                if args.repeat > 1:
+                    print(f"\nmedian of {args.repeat} rounds (each code in fresh processes, "
+                          "one after the other):")
                 print_throughput(results["throughput"])
             if args.physics:
                 results["physics"] = physics(args, cfg, d, over, lmp, mpirun, workdir, log)

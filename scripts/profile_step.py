@@ -10,8 +10,8 @@ launch, each phase a parallel loop over every grain), ``step_systems`` one step 
 launch as "systems" runs it (each thread steps whole systems).  Each phase (of "grains") runs
 repeatedly from a snapshot of that state, as its own kernel launch; ``empty (parallel)`` and
 ``empty (serial)`` are kernels with one trivial loop, the launch cost to subtract.  Phases
-3 and 4, and the list part of "pairs" (phase 5), run every step but only do work in a system
-that rebuilds its lists (about every 500 steps here).
+3 and 4, and the list part of "forces" (phase 5), run every step but only do work in a system
+that rebuilds its lists (about every 250 steps here).
 
 ``--wake`` times one parallel loop of adjustable work with 1 and 2 threads (separate processes):
 on a machine whose idle cores wake slowly, the second thread joins late and short loops gain
@@ -66,10 +66,6 @@ def phases(n: int, b: int, threads: int, repeats: int) -> list[tuple[str, float]
             self._phase_bin()
 
         @ti.kernel
-        def p_pairs(self):
-            self._phase_pairs(True)
-
-        @ti.kernel
         def p_forces(self):
             self._phase_forces(True)
 
@@ -105,7 +101,7 @@ def phases(n: int, b: int, threads: int, repeats: int) -> list[tuple[str, float]
         return (time.perf_counter() - t) / (max(1, repeats // per) * per) * 1e6
 
     names = ["step_grains", "step_systems", "empty_parallel", "empty_serial", "box", "drift",
-             "decide", "bin", "pairs", "forces", "totals"]
+             "decide", "bin", "forces", "totals"]
     return [(name, timed(name)) for name in names]
 
 

@@ -7,8 +7,9 @@
 For every (I, A) of the sweep and every time step dt = f t_c (``run.time_step_fraction``,
 t_c the undamped collision time of the lightest pair), the seeds' mean of mu, phi, Z, delta_Z
 and delta_sigma with its error (the points' block errors combined, sqrt(sum err^2) / n), and
-whether it agrees with the smallest time step of the sweep: |x_f - x_ref| <= 2 sqrt(err_f^2 +
-err_ref^2) for every observable of every (I, A).  The restitution is that of a head-on
+whether it agrees with the smallest time step of the sweep: the z = (x_f - x_ref) / sqrt(err_f^2
++ err_ref^2) of every observable of every (I, A) jointly (chi^2 p-value >= 0.01) and singly
+(|z| <= 3).  The restitution is that of a head-on
 collision of two grains of the lightest pair (the shortest contact, the worst case) and of two
 mean grains, with the default contact law and calibration, through the engine itself.  The
 largest fraction that agrees everywhere is the one to use (docs/model.md "Time step").
@@ -28,7 +29,11 @@ import numpy as np
 OBSERVABLES = ("mu", "phi", "coordination", "delta_z", "delta_sigma")
 LABELS = {"mu": "mu", "phi": "phi", "coordination": "Z", "delta_z": "delta_Z",
           "delta_sigma": "delta_sigma"}
-AGREE_SIGMAS = 2.0
+# a time step agrees with the smallest when the chi^2 of all its comparisons has a p-value of at
+# least P_MIN and no single comparison is off by more than Z_MAX errors (with ~15 comparisons a
+# time step, isolated 2-sigma differences are expected by chance)
+P_MIN = 0.01
+Z_MAX = 3.0
 
 
 def restitution(fraction: float, diameter: float, speed: float = 0.5) -> float:
@@ -101,19 +106,36 @@ def combine(rows: list[dict]) -> dict:
 
 
 def agreement(table: dict) -> dict:
-    """{fraction: [disagreements]} against the smallest fraction of each (I, A)."""
-    verdict = defaultdict(list)
+    """{fraction: (z values, chi^2, its p-value, the worst comparison)} against the smallest
+    fraction of each (I, A): z = (x_f - x_ref) / sqrt(err_f^2 + err_ref^2) for every
+    observable of every (I, A), chi^2 = sum z^2 with as many degrees of freedom (an upper
+    bound on the evidence: phi, Z and delta_Z of a point are correlated)."""
+    from scipy.stats import chi2
+
+    zs = defaultdict(list)
     for (i, a), cells in table.items():
         ref_f = min(cells)
         ref = cells[ref_f]
         for f, cell in cells.items():
-            verdict[f]
+            if f == ref_f:
+                continue
             for k in OBSERVABLES:
                 (x, ex), (y, ey) = cell[k], ref[k]
-                if abs(x - y) > AGREE_SIGMAS * math.hypot(ex, ey):
-                    verdict[f].append(f"{LABELS[k]} at I = {i:g}, A = {a:g}: {x:.4f} +- {ex:.4f}"
-                                      f" against {y:.4f} +- {ey:.4f} at t_c/{1 / ref_f:.0f}")
-    return dict(verdict)
+                z = (x - y) / math.hypot(ex, ey)
+                zs[f].append((z, f"{LABELS[k]} at I = {i:g}, A = {a:g}: {x:.4f} +- {ex:.4f} "
+                                 f"against {y:.4f} +- {ey:.4f} at t_c/{1 / ref_f:.0f}"))
+    out = {}
+    for f, items in zs.items():
+        c2 = sum(z * z for z, _ in items)
+        worst = max(items, key=lambda t: abs(t[0]))
+        out[f] = ([z for z, _ in items], c2, float(chi2.sf(c2, len(items))), worst)
+    return out
+
+
+def agrees(verdict) -> bool:
+    """The decision rule: chi^2 p-value >= P_MIN and no |z| above Z_MAX."""
+    zs, _, p, _ = verdict
+    return p >= P_MIN and max(abs(z) for z in zs) <= Z_MAX
 
 
 def markdown(table: dict, collisions: dict) -> str:
@@ -121,11 +143,12 @@ def markdown(table: dict, collisions: dict) -> str:
     if table:
         lines = ["| I | A | dt | seeds x strain | " + " | ".join(LABELS[k] for k in OBSERVABLES)
                  + " |", "|---|---|---|---|" + "---|" * len(OBSERVABLES)]
-    for (i, a) in sorted(table):
-        for f in sorted(table[i, a]):
-            c = table[i, a][f]
-            vals = " | ".join(f"{c[k][0]:.4f} +- {c[k][1]:.4f}" for k in OBSERVABLES)
-            lines.append(f"| {i:g} | {a:g} | t_c/{1 / f:.0f} | {c['n']} x {c['strain']:.1f} | {vals} |")
+        for (i, a) in sorted(table):
+            for f in sorted(table[i, a]):
+                c = table[i, a][f]
+                vals = " | ".join(f"{c[k][0]:.4f} +- {c[k][1]:.4f}" for k in OBSERVABLES)
+                lines.append(f"| {i:g} | {a:g} | t_c/{1 / f:.0f} | {c['n']} x {c['strain']:.1f} | "
+                             f"{vals} |")
         lines.append("")
     lines += ["| dt | restitution, lightest pair | restitution, mean pair |", "|---|---|---|"]
     for f in sorted(collisions):
@@ -155,12 +178,12 @@ def main(argv=None) -> int:
           f"(contact.damping_calibration = {cfg.contact.damping_calibration})\n")
     print(markdown(table, collisions))
     if table:
-        verdict = agreement(table)
         print()
-        for f in sorted(verdict):
-            bad = verdict[f]
-            print(f"t_c/{1 / f:.0f}: " + ("agrees with the smallest time step everywhere" if not bad
-                                          else f"{len(bad)} disagreement(s): " + "; ".join(bad)))
+        for f, v in sorted(agreement(table).items()):
+            zs, c2, pv, (zw, what) = v
+            word = "agrees" if agrees(v) else "DISAGREES"
+            print(f"t_c/{1 / f:.0f} {word} with the smallest time step: chi^2 = {c2:.1f} for "
+                  f"{len(zs)} comparisons (p = {pv:.3g}); largest |z| = {abs(zw):.2f} ({what})")
     return 0
 
 

@@ -104,6 +104,7 @@ def test_sweep_file_points_ids_and_errors(tmp_path):
         ({"grid": {"flow.inertial_number": 0.1}}, "non-empty list"),
         ({"base": {"system.particles": 32}}, "no points"),
         ({"sweep": {"executor": "mpi"}, "points": [{"flow.activity": 0}]}, "sweep.executor"),
+        ({"sweep": {"order": "random"}, "points": [{"flow.activity": 0}]}, "sweep.order"),
         ({"sweep": {"slurm": {"cpus": 2}}, "points": [{"flow.activity": 0}]}, "sweep.slurm.cpus"),
         ({"points": [{"run.strain": 0.2, "run.transient_strain": 0.19}]}, "error_blocks"),
         ({"grid": {"activity": [0]}}, "section.key"),
@@ -134,6 +135,11 @@ def test_plan_groups_batches_equal_inertial_numbers(tmp_path):
     split = sweep.plan_groups(s.points, batch=8, workers=2)
     assert sorted(len(g) for g in split if g[0].config.flow.inertial_number == 0.01) == [2, 3]
     assert sorted(p.id for g in split for p in g) == sorted(p.id for p in s.points)
+    # order = "cheapest": the same groups, the smallest first
+    cheap = sweep.plan_groups(s.points, batch=8, workers=2, order="cheapest")
+    assert [[p.id for p in g] for g in cheap] == [[p.id for p in g] for g in split[::-1]]
+    opts = sweep.from_dict({"sweep": {"order": "cheapest"}, "points": [{"flow.activity": 0}]})
+    assert opts.options.order == "cheapest"
 
 
 # --------------------------------------------------------------------------- runs

@@ -13,6 +13,8 @@ Sweep file (TOML)::
     threads = 0                   # Taichi CPU threads per group (0: cores / workers locally,
                                   #   cpus_per_task on Slurm)
     batch = 8                     # most points advanced together as ONE Simulation
+    order = "costliest"           # groups started costliest first (load balance) or
+                                  # "cheapest" first (results early in a long campaign)
     [sweep.slurm]                 # sbatch resources of each array task (submitit)
     partition = ""                # "" = the cluster default
     time_min = 60                 # wall-clock limit per task [minutes]
@@ -73,10 +75,11 @@ Batching (the default): points that agree on ``config.SHARED_KEYS`` /
 ``SHARED_SECTIONS`` and have the same number of shear steps (same ``I`` and
 strain) are grouped, at most ``batch`` per group, into one batched Simulation
 per task; groups are split further when one would hold more than its share of
-the work, and the largest are started first.  ``DIR/index.csv`` has the columns
-``point_id, seed``, ``activegran.analysis.REQUIRED_COLUMNS``, the other summary
-scalars, ``dz_hist`` (a JSON list) and ``file``; it is rewritten atomically after
-every finished group.  No Taichi in this process: the workers start it.
+the work, and the largest are started first (``order = "cheapest"``: the
+smallest).  ``DIR/index.csv`` has the columns ``point_id, seed``,
+``activegran.analysis.REQUIRED_COLUMNS``, the other summary scalars, ``dz_hist``
+(a JSON list) and ``file``; it is rewritten atomically after every finished group.
+No Taichi in this process: the workers start it.
 
 Modules: :mod:`~activegran.sweep.spec` (the sweep file, its points and options),
 :mod:`~activegran.sweep.groups` (costs and batched groups), :mod:`~activegran.sweep.index`

@@ -38,8 +38,10 @@ def _shared(cfg: Config) -> tuple:
                  if k in SHARED_KEYS or k.split(".")[0] in SHARED_SECTIONS)
 
 
-def plan_groups(points, batch: int = DEFAULT_BATCH, workers: int = 1) -> list[list[Point]]:
-    """Groups of points to advance together, largest work first.
+def plan_groups(points, batch: int = DEFAULT_BATCH, workers: int = 1,
+                order: str = "costliest") -> list[list[Point]]:
+    """Groups of points to advance together, largest work first (``order = "cheapest"``:
+    smallest first).
 
     Points may share a group when they agree on the shared keys; only points with
     the same number of shear steps (same I and strain) are put together, so that
@@ -69,7 +71,8 @@ def plan_groups(points, batch: int = DEFAULT_BATCH, workers: int = 1) -> list[li
             break
         half = (len(g) + 1) // 2
         groups[0:1] = [g[:half], g[half:]]
-    groups.sort(key=lambda g: (-cost(g), g[0].id))
+    sign = 1 if order == "cheapest" else -1
+    groups.sort(key=lambda g: (sign * cost(g), g[0].id))
     return groups
 
 

@@ -188,7 +188,7 @@ def _run_points(todo, points_dir, opts, rows, report, index, progress, out: _Out
         cores = cpu_count()
         workers = opts.workers or cores
         threads = opts.threads or max(1, cores // workers)
-    groups = plan_groups(todo, opts.batch, workers)
+    groups = plan_groups(todo, opts.batch, workers, opts.order)
     _clear_stale(points_dir, groups, held)
     by_id = {p.id: p for p in todo}
     tasks = [(str(points_dir), [(p.id, p.toml) for p in g], threads) for g in groups]

@@ -19,6 +19,7 @@ from ..config import Config, ConfigError
 from .executors import SlurmOptions
 
 EXECUTORS = ("local", "slurm")
+ORDERS = ("costliest", "cheapest")   # [sweep] order: which groups start first
 DEFAULT_BATCH = 8
 MAX_POINTS = 100_000  # points of one sweep file, counted before any is made
 MAX_WORKERS = 4096    # workers, threads (as engine.threads)
@@ -37,6 +38,7 @@ class SweepOptions:
     workers: int = 0
     threads: int = 0
     batch: int = DEFAULT_BATCH
+    order: str = "costliest"
     slurm: SlurmOptions = field(default_factory=SlurmOptions)
 
 
@@ -98,13 +100,16 @@ def _int_option(body: dict, key: str, where: str, lo: int, default: int, hi: int
 def _options(body: dict) -> SweepOptions:
     if not isinstance(body, dict):
         raise SweepError("[sweep] must be a table")
-    known = {"executor", "workers", "threads", "batch", "slurm"}
+    known = {"executor", "workers", "threads", "batch", "order", "slurm"}
     for key in body:
         if key not in known:
             raise SweepError(f"unknown option sweep.{key}: allowed {', '.join(sorted(known))}")
     executor = body.get("executor", "local")
     if executor not in EXECUTORS:
         raise SweepError(f"sweep.executor must be one of {', '.join(EXECUTORS)}; got {executor!r}")
+    order = body.get("order", "costliest")
+    if order not in ORDERS:
+        raise SweepError(f"sweep.order must be one of {', '.join(ORDERS)}; got {cfgmod.show(order)}")
     slurm_body = body.get("slurm", {})
     if not isinstance(slurm_body, dict):
         raise SweepError("[sweep.slurm] must be a table")
@@ -133,6 +138,7 @@ def _options(body: dict) -> SweepOptions:
         workers=_int_option(body, "workers", "sweep", 0, 0),
         threads=_int_option(body, "threads", "sweep", 0, 0),
         batch=_int_option(body, "batch", "sweep", 1, DEFAULT_BATCH, MAX_POINTS),
+        order=order,
         slurm=SlurmOptions(**slurm),
     )
     if opts.slurm.time_min < 1 or opts.slurm.cpus_per_task < 1 or opts.slurm.array_parallelism < 1:
