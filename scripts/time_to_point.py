@@ -39,7 +39,7 @@ def main(argv=None) -> int:
 
     over = dict(config.parse_override(s) for s in args.set)
     over.update({"system.particles": args.particles, "flow.inertial_number": args.inertial_number,
-                 "run.strain": args.measure, "run.transient_strain": 0.0, "run.error_blocks": 1})
+                 "run.strain": args.measure, "run.transient_strain": 0.0, "run.error_blocks": 2})
     base = config.load(overrides=over)
     acts = ([args.activity] if args.batch == 1 else
             [k / (args.batch - 1) for k in range(args.batch)])
