@@ -69,6 +69,9 @@ def tiny_run_file(tmp_path_factory):
         "system.particles": TINY_RUN_GRAINS, "flow.inertial_number": 0.1, "flow.activity": 0.5,
         "run.strain": 0.3, "run.transient_strain": 0.0, "preparation.duration": 2.0,
         "run.frame_interval": 0.1, "run.kymograph_interval": 0.02,
+        # t_c/50: the run's last step then falls on a frame (at t_c/25 it comes two steps
+        # after the frame at strain 0.29994, and the final state makes a fifth frame)
+        "run.time_step_fraction": 0.02,
     })
     Simulation(cfg).run(outputs=[str(path)])
     return path
