@@ -16,7 +16,6 @@ its activities evenly from 0 to 1.
 from __future__ import annotations
 
 import argparse
-import math
 import sys
 import time
 
@@ -35,6 +34,7 @@ def main(argv=None) -> int:
     args = p.parse_args(argv)
     from activegran import config
     from activegran.simulation import Simulation
+    from activegran.sweep.groups import shear_steps
     from activegran.units import derive
 
     over = dict(config.parse_override(s) for s in args.set)
@@ -52,8 +52,8 @@ def main(argv=None) -> int:
     sim.run()
     shear_s = sim.wall_time
     d = derive(base)
-    measured_steps = math.ceil(args.measure / (d.shear_rate * d.time_step))
-    steps = math.ceil(args.strain / (d.shear_rate * d.time_step))
+    measured_steps = shear_steps(base)
+    steps = shear_steps(base.replace(run__strain=args.strain))
     rate = args.particles * args.batch * measured_steps / shear_s
     estimate = shear_s * steps / measured_steps
     print(f"I = {args.inertial_number:g}, N = {args.particles}, B = {args.batch} "

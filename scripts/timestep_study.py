@@ -30,7 +30,7 @@ OBSERVABLES = ("mu", "phi", "coordination", "delta_z", "delta_sigma")
 LABELS = {"mu": "mu", "phi": "phi", "coordination": "Z", "delta_z": "delta_Z",
           "delta_sigma": "delta_sigma"}
 # a time step agrees with the smallest when the chi^2 of all its comparisons has a p-value of at
-# least P_MIN and no single comparison is off by more than Z_MAX errors (with ~15 comparisons a
+# least P_MIN and no single comparison is off by more than Z_MAX errors (with 20 comparisons a
 # time step, isolated 2-sigma differences are expected by chance)
 P_MIN = 0.01
 Z_MAX = 3.0
