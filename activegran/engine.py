@@ -240,8 +240,12 @@ class Engine(Phases):
         self.strain[b] = 0.0
         self.time[b] = 0.0
         self.offset[b] = 0.0
+        self.offset_wraps[b] = 0
         self.neighbours.build_strain[b] = 0.0
         self.drift[b] = ti.Vector([0.0, 0.0])
+        for i in range(self.N):   # unwrapped positions from here (the active virial)
+            self.image[b, i] = ti.Vector([0, 0])
+            self.x_start[b, i] = self.x[b, i]
 
     # ------------------------------------------------------------------ checkpoints
     def fields(self) -> dict:
@@ -282,3 +286,13 @@ class Engine(Phases):
     def largest_overlap(self) -> np.ndarray:
         """Largest overlap delta [d] seen so far, per system."""
         return self.max_overlap.to_numpy()
+
+    def unwrapped_positions(self) -> np.ndarray:
+        """(B, N, 2) positions on the image lattice that moves with the flow (the active
+        virial's): x + n_x (L_x, 0) + n_y (D, L_y), D the unwrapped Lees-Edwards offset."""
+        n = self.image.to_numpy().astype(float)
+        lx, ly = self.lx.to_numpy()[:, None], self.ly.to_numpy()[:, None]
+        d = self.offset.to_numpy()[:, None] + self.offset_wraps.to_numpy()[:, None] * lx
+        x = self.x.to_numpy()
+        return np.stack([x[..., 0] + n[..., 0] * lx + n[..., 1] * d,
+                         x[..., 1] + n[..., 1] * ly], axis=-1)

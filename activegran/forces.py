@@ -80,9 +80,15 @@ class ForcePhase:
                             nl.xi[b, i, k] = xi
                     elif xi != 0.0:  # the contact has ended: its history goes
                         nl.xi[b, i, k] = 0.0
+                va = ti.Vector.zero(ti.f64, 8)   # e^a r^b: unwrapped r, r since the start
                 if fa != 0.0:
                     th = self.theta[b, i]
-                    f += fa * ti.Vector([ti.cos(th), ti.sin(th)])
+                    e = ti.Vector([ti.cos(th), ti.sin(th)])
+                    f += fa * e
+                    r = self.unwrapped(b, i, ri)
+                    q = r - self.x_start[b, i]
+                    va = ti.Vector([e[0] * r[0], e[0] * r[1], e[1] * r[0], e[1] * r[1],
+                                    e[0] * q[0], e[0] * q[1], e[1] * q[0], e[1] * q[1]])
                 self.force[b, i] = f
                 self.torque[b, i] = tq
                 if ti.static(advance):
@@ -101,6 +107,7 @@ class ForcePhase:
                     s[0], s[1], s[2], s[3], ti.cast(z, ti.f64), ti.cast(sl, ti.f64),
                     mi * w[0], mi * w[1], mi * w[0] * w[0], mi * w[0] * w[1], mi * w[1] * w[1],
                     self.inertia[b, i] * self.omega[b, i] ** 2,
+                    va[0], va[1], va[2], va[3], va[4], va[5], va[6], va[7],
                 ])
             for q in ti.static(range(self.nraw)):
                 self.partial[b, blk, q] = acc[q]

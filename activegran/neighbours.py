@@ -113,7 +113,10 @@ class NeighbourList:
             if ti.static(force_rebuild) or moved > self.skin:
                 self.need_rebuild[b] = 1
                 self.max_disp2[b] = 0.0
-                e.offset[b] = self._geo.wrap_offset(e.offset[b], e.lx[b])
+                wrapped = self._geo.wrap_offset(e.offset[b], e.lx[b])
+                e.offset_wraps[b] += ti.cast(ti.round((e.offset[b] - wrapped) / e.lx[b]),
+                                             ti.i32)
+                e.offset[b] = wrapped
                 self.rebuilds[b] += 1
                 self.build_strain[b] = e.strain[b]
                 self.build_lx[b] = e.lx[b]
@@ -140,9 +143,14 @@ class NeighbourList:
         is irrelevant: lists get sorted)."""
         e = self.e
         if self.need_rebuild[b]:
-            r, k = self._geo.wrap(e.x[b, i], e.lx[b], e.ly[b], e.offset[b])
+            old = e.x[b, i]
+            r, k = self._geo.wrap(old, e.lx[b], e.ly[b], e.offset[b])
             jump = ti.Vector([k * e.shear_rate[b] * e.ly[b], 0.0])
             e.x[b, i] = r
+            # the same unwrapped position: x lost k a_2 + m a_1 - k n L_x (offset = D - n L_x)
+            m = ti.round((old[0] - k * e.offset[b] - r[0]) / e.lx[b])
+            e.image[b, i] += ti.Vector([ti.cast(m, ti.i32) - ti.cast(k, ti.i32)
+                                        * e.offset_wraps[b], ti.cast(k, ti.i32)])
             e.u[b, i] -= jump
             e.uh[b, i] -= jump
             e.up[b, i] -= jump

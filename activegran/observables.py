@@ -31,6 +31,14 @@ INSTANT = (
     "area_fraction",
     "box_lx",
     "box_ly",
+    "active_xx",
+    "active_xy",
+    "active_yx",
+    "active_yy",
+    "swim_xx",
+    "swim_xy",
+    "swim_yx",
+    "swim_yy",
 )
 
 DZ_BINS = np.linspace(-3.0, 3.0, 25)   # per-grain delta_Z histogram (docs/model.md 6)
@@ -48,7 +56,7 @@ def from_means(mean, pressure: float) -> dict:
     ``mu = tau/P`` with the shear stress ``tau = -sigma_xy`` (positive when the packing
     resists the shear, see docs/model.md), ``mu_kinetic`` the same with the kinetic stress
     added, ``zeta`` = sliding contacts / contacts, ``delta_Z = 3 + zeta - Z``,
-    ``delta_sigma = sigma_xx / P - 1``.
+    ``delta_sigma = sigma_xx / P - 1``, and the stress :func:`readings`.
     """
     v = dict(zip(INSTANT, (float(x) for x in np.asarray(mean, dtype=float))))
     z = v["coordination"]
@@ -63,7 +71,31 @@ def from_means(mean, pressure: float) -> dict:
         delta_z=3.0 + zeta - z, delta_sigma=v["sigma_xx"] / pressure - 1.0,
         kinetic_energy=v["kinetic_energy"], rotational_energy=v["rotational_energy"],
         box_lx=v["box_lx"], box_ly=v["box_ly"],
+        **readings(v, pressure),
     )
+
+
+# the stress readings (docs/model.md 6): which parts each sums -- c contact, k kinetic,
+# a active virial with unwrapped positions (LAMMPS with the fix virial on), s the same with
+# each grain's displacement since the shear began (the swim stress)
+READINGS = {"ck": ("sigma", "kinetic"), "ca": ("sigma", "active"),
+            "cka": ("sigma", "kinetic", "active"), "cs": ("sigma", "swim"),
+            "cks": ("sigma", "kinetic", "swim")}
+
+
+def readings(v: dict, pressure: float) -> dict:
+    """For each of :data:`READINGS` R, that stress in units of the imposed pressure P:
+    ``pressure_R = sigma_yy / P`` (the normal stress on the sheared planes), ``mu_R =
+    -sigma_xy / P`` and ``delta_sigma_R = (sigma_xx - sigma_yy) / P``.  Linear in the stress,
+    so their averages are the averaged stress's and always finite; the friction coefficient as
+    that reading's own pressure sees it is ``mu_R / pressure_R``."""
+    out = {}
+    for name, parts in READINGS.items():
+        xx, xy, yy = (sum(v[f"{p}_{c}"] for p in parts) for c in ("xx", "xy", "yy"))
+        out[f"pressure_{name}"] = yy / pressure
+        out[f"mu_{name}"] = -xy / pressure
+        out[f"delta_sigma_{name}"] = (xx - yy) / pressure
+    return out
 
 
 def angle_centres(bins: int):
@@ -120,7 +152,8 @@ def orientation_text(summary: dict) -> list[str]:
 
 # the per-sample quantities averaged with block errors in the steady state
 AVERAGED = ("mu", "phi", "coordination", "sliding_fraction", "delta_z", "delta_sigma",
-            "frac_dz2", "sigma_yy", "kinetic_yy", "mu_kinetic", "sigma_xx")
+            "frac_dz2", "sigma_yy", "kinetic_yy", "mu_kinetic", "sigma_xx",
+            *(f"{q}_{r}" for r in READINGS for q in ("pressure", "mu", "delta_sigma")))
 
 
 def steady_state(cfg, track) -> dict:

@@ -23,7 +23,9 @@ NQ = len(INSTANT)
 Q = SimpleNamespace(**_Q)  # Q.sigma_xx: column of that observable
 # raw partial sums per block (phase 6)
 _RAW = ("s_xx", "s_xy", "s_yx", "s_yy", "contacts", "sliding", "p_x", "p_y",
-        "k_xx", "k_xy", "k_yy", "k_rot")
+        "k_xx", "k_xy", "k_yy", "k_rot",
+        # sum_i e_i^a r_i^b, unwrapped r_i (a_) and its displacement since the shear began (w_)
+        "a_xx", "a_xy", "a_yx", "a_yy", "w_xx", "w_xy", "w_yx", "w_yy")
 _R = {name: k for k, name in enumerate(_RAW)}
 NRAW = len(_RAW)
 R = SimpleNamespace(**_R)
@@ -108,6 +110,11 @@ class Phases(ForcePhase):
         self.contacts = ti.field(i32, shape=(B, N))           # Z_i
         self.sliding = ti.field(i32, shape=(B, N))            # sliding contacts of i
         self.delta_z = ti.field(f64, shape=(B, N))            # 3 + zeta_i - Z_i
+        # unwrapped position x + n_x a_1 + n_y a_2 on the image lattice a_1 = (L_x, 0),
+        # a_2 = (D, L_y) that moves with the flow (D: the offset, unwrapped): the image
+        # counts (n_x, n_y), and the unwrapped position when the shear began
+        self.image = ti.Vector.field(2, i32, shape=(B, N))
+        self.x_start = ti.Vector.field(2, f64, shape=(B, N))
         self._record = []
         ps = self._per_system
         # per-system parameters
@@ -120,6 +127,7 @@ class Phases(ForcePhase):
         # per-system box, clocks, controls, flags
         self.lx, self.ly = ps(f64), ps(f64)
         self.offset = ps(f64)          # wrapped into [-lx/2, lx/2) at builds
+        self.offset_wraps = ps(i32)    # L_x taken off the offset so far: D = offset + n L_x
         self.scale = ps(f64, 2)        # box rescale of this step
         self.strain, self.time, self.steps = ps(f64), ps(f64), ps(ti.i64)
         self.area_grains, self.total_mass = ps(f64), ps(f64)
@@ -162,6 +170,14 @@ class Phases(ForcePhase):
         return self.inst.to_numpy()
 
     # ------------------------------------------------------------------ phases
+    @ti.func
+    def unwrapped(self, b, i, r):
+        """The unwrapped position of grain i at (its possibly unwrapped) position r."""
+        n = self.image[b, i]
+        lx = self.lx[b]
+        d = self.offset[b] + self.offset_wraps[b] * lx
+        return ti.Vector([r[0] + n[0] * lx + n[1] * d, r[1] + n[1] * self.ly[b]])
+
     @ti.func
     def _each(self, phase: ti.template(), advance: ti.template()):
         """A per-grain phase (per block of grains: "forces") over every system, in parallel.
@@ -295,6 +311,14 @@ class Phases(ForcePhase):
             for q, r in ti.static(((Q.sigma_xx, R.s_xx), (Q.sigma_xy, R.s_xy),
                                    (Q.sigma_yx, R.s_yx), (Q.sigma_yy, R.s_yy))):
                 self.inst[b, q] = raw[r] / (2 * area)
+            # the active forces' virial (1/S) F sum_i e_i^a r_i^b, r_i unwrapped (as LAMMPS
+            # adds a fix's virial) or since the shear began (the swim stress)
+            fa = self.force_now[b]
+            for q, r in ti.static(((Q.active_xx, R.a_xx), (Q.active_xy, R.a_xy),
+                                   (Q.active_yx, R.a_yx), (Q.active_yy, R.a_yy),
+                                   (Q.swim_xx, R.w_xx), (Q.swim_xy, R.w_xy),
+                                   (Q.swim_yx, R.w_yx), (Q.swim_yy, R.w_yy))):
+                self.inst[b, q] = fa * raw[r] / area
             # kinetic stress (1/S) sum_i m v^a v^b with the non-affine v
             self.inst[b, Q.kinetic_xx] = (raw[R.k_xx] - mtot * vx * vx) / area
             self.inst[b, Q.kinetic_xy] = (raw[R.k_xy] - mtot * vx * vy) / area
