@@ -37,6 +37,8 @@ class SystemSection:
     diameter_min: float = _p(0.8, lo=0.0, lo_open=True, hi=10.0, doc="smallest diameter [d]")
     diameter_max: float = _p(1.2, lo=0.0, lo_open=True, hi=10.0, doc="largest diameter [d]")
     density: float = _p(1.0, lo=0.0, lo_open=True, doc="areal mass density rho")
+    body: str = _p("disk", choices=("disk", "sphere"),
+                   doc="mass and inertia of a disk, or of a sphere moving in the plane")
     seed: int = _p(1, lo=0, hi=2**63 - 1, doc="seed of the initial state")
 
 

@@ -20,6 +20,8 @@ import math
 
 import numpy as np
 
+from .units import grain_mass_inertia
+
 RSA_LIMIT = 20_000
 BAND = 1.5   # height of the numbering bands [largest diameter]
 
@@ -100,7 +102,7 @@ def initial_state(cfg, seed: int | None = None) -> dict:
     order = space_order(pos, side, BAND * s.diameter_max)
     pos, diam = pos[order], diam[order]
     theta = rng.uniform(0.0, 2 * np.pi, size=s.particles)  # docs/model.md 2: uniform orientations
-    mass = s.density * np.pi * diam**2 / 4                  # m_i = rho pi d_i^2 / 4
+    mass, inertia = grain_mass_inertia(diam, s.density, s.body)   # docs/model.md 2
     return dict(
         x=pos,
         u=np.zeros((s.particles, 2)),
@@ -108,6 +110,6 @@ def initial_state(cfg, seed: int | None = None) -> dict:
         omega=np.zeros(s.particles),
         diameter=diam,
         mass=mass,
-        inertia=mass * diam**2 / 8,                          # solid disk M_i = m_i d_i^2 / 8
+        inertia=inertia,
         box=(side, side),
     )

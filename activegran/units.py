@@ -15,6 +15,21 @@ import numpy as np
 MEAN_DIAMETER = 1.0
 
 
+def grain_mass_inertia(diameter, density: float = 1.0, body: str = "disk"):
+    """(m_i, M_i) of grains of ``diameter`` (docs/model.md section 2): a solid disk, m = rho pi
+    d^2/4 and M = m d^2/8, or a solid sphere moving in the plane (what LAMMPS's granular
+    styles are unless told otherwise), m = rho pi d^3/6 with d in units of the mean diameter,
+    and M = m d^2/10."""
+    d = np.asarray(diameter, dtype=float)
+    if body == "sphere":
+        m = density * np.pi * d**3 / (6 * MEAN_DIAMETER)
+        return m, m * d**2 / 10
+    if body != "disk":
+        raise ValueError(f"body must be disk or sphere, not {body!r}")
+    m = density * np.pi * d**2 / 4
+    return m, m * d**2 / 8
+
+
 def shear_rate(inertial_number: float, pressure: float = 1.0, density: float = 1.0) -> float:
     """gamma_dot = I sqrt(P/rho)/d  (docs/model.md section 1)."""
     return inertial_number * math.sqrt(pressure / density) / MEAN_DIAMETER
@@ -131,9 +146,10 @@ class Derived:
 
 
 def collision_time(cfg) -> float:
-    """t_c = pi sqrt(m_eff/k_n) of the lightest possible pair (two disks of diameter_min),
+    """t_c = pi sqrt(m_eff/k_n) of the lightest possible pair (two grains of diameter_min),
     the undamped binary collision time."""
-    m_min = cfg.system.density * math.pi * cfg.system.diameter_min**2 / 4
+    m_min = float(grain_mass_inertia(cfg.system.diameter_min, cfg.system.density,
+                                     cfg.system.body)[0])
     return math.pi * math.sqrt(m_min / 2 / cfg.contact.stiffness)
 
 

@@ -47,13 +47,13 @@ def restitution(fraction: float, diameter: float, speed: float = 0.5) -> float:
     d = units.derive(cfg)
     box = (12.0, 12.0)
     e = Engine(1, 2, EngineParameters(**units.engine_settings(cfg, d, box)))
-    mass = cfg.system.density * math.pi * diameter**2 / 4
+    mass, inertia = units.grain_mass_inertia(diameter, cfg.system.density, cfg.system.body)
     gap = 0.02 * diameter
     e.x.from_numpy(np.array([[[-0.5 * diameter - gap, 0.0], [0.5 * diameter + gap, 0.0]]]))
     e.u.from_numpy(np.array([[[speed, 0.0], [-speed, 0.0]]]))
     e.diameter.from_numpy(np.full((1, 2), diameter))
     e.mass.from_numpy(np.full((1, 2), mass))
-    e.inertia.from_numpy(np.full((1, 2), mass * diameter**2 / 8))
+    e.inertia.from_numpy(np.full((1, 2), inertia))
     e.set_box(0, *box)
     e.set_system(0, mode=MODE_SHEAR, running=1, shear_rate=0.0, force_target=0.0,
                  force_now=0.0, baro_coef=0.0, loco_time=0.0, ramp_strain=0.0)

@@ -1,0 +1,136 @@
+"""System size: the transition activity A_t and mu at A = 0.5, 0.6, 0.7 against N, at I = 3e-3.
+
+    activegran sweep scripts/sweeps/size.toml runs/size                 # N = 250, 500, 2000
+    activegran sweep scripts/sweeps/quasistatic.toml runs/quasistatic   # N = 1000 (its I = 3e-3)
+    python scripts/size_study.py runs/size runs/quasistatic -o media/size_study
+
+For each N, ``A_t`` is where ``mu(A)`` at I = 3e-3 extrapolates to zero over its falling part
+(:class:`activegran.analysis.rigidity.RigidityTransition`, the rule of ``activegran analyze``,
+applied to mu at this one I rather than to the quasi-static mu_c), with the error of that line
+fit.  Writes ``table.md``, ``a_t_vs_n.png`` and the points used (``points.csv``) with -o.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import math
+import sys
+import tomllib
+from pathlib import Path
+
+import numpy as np
+
+INERTIAL_NUMBER = 0.003
+SHOWN = (0.5, 0.6, 0.7)
+
+
+def read(directory: Path) -> list[dict]:
+    """The done points of a sweep directory at I = 3e-3, each with its N (from its run file's
+    config: point ids hash the whole config, so they differ between code versions)."""
+    from activegran.io import read_config_text
+
+    index = directory / "index.csv"
+    if not index.is_file():
+        print(f"size_study: {index} not found (no points there yet)", file=sys.stderr)
+        return []
+    out = []
+    with index.open() as fh:
+        for row in csv.DictReader(fh):
+            if not math.isclose(float(row["inertial_number"]), INERTIAL_NUMBER):
+                continue
+            config = tomllib.loads(read_config_text(directory / row["file"]))
+            out.append(dict(particles=int(config["system"]["particles"]),
+                            activity=float(row["activity"]),
+                            mu=float(row["mu"]), mu_err=float(row["mu_err"]),
+                            delta_z=float(row["delta_z"]), delta_z_err=float(row["delta_z_err"]),
+                            strain=float(row["strain_averaged"])))
+    return out
+
+
+def transition(rows: list[dict]) -> dict:
+    """{N: (RigidityTransition, rows sorted by A)}."""
+    from activegran.analysis.rigidity import RigidityTransition
+
+    out = {}
+    for n in sorted({r["particles"] for r in rows}):
+        mine = sorted((r for r in rows if r["particles"] == n), key=lambda r: r["activity"])
+        rt = RigidityTransition().compute([r["activity"] for r in mine],
+                                          [r["mu"] for r in mine], [r["mu_err"] for r in mine])
+        out[n] = (rt, mine)
+    return out
+
+
+def markdown(result: dict) -> str:
+    lines = ["| N | A values (strain averaged) | A_t | " + " | ".join(f"mu at A = {a:g}"
+                                                                   for a in SHOWN) + " |",
+             "|---|---|---|" + "---|" * len(SHOWN)]
+    for n, (rt, mine) in result.items():
+        at = (f"{rt.a_t:.3f} ± {rt.a_t_err:.3f}" if np.isfinite(rt.a_t)
+              else f"undetermined ({rt.reason})")
+        mus = []
+        for a in SHOWN:
+            r = next((r for r in mine if math.isclose(r["activity"], a)), None)
+            mus.append(f"{r['mu']:.4f} ± {r['mu_err']:.4f}" if r else "not run")
+        acts = ", ".join(f"{r['activity']:g}" for r in mine)
+        strain = min(r["strain"] for r in mine)
+        lines.append(f"| {n} | {acts} ({strain:g}) | {at} | " + " | ".join(mus) + " |")
+    return "\n".join(lines)
+
+
+def figure(result: dict, path: Path):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, (ax_mu, ax_at) = plt.subplots(1, 2, figsize=(9, 3.6))
+    for k, (n, (rt, mine)) in enumerate(result.items()):
+        a = [r["activity"] for r in mine]
+        ax_mu.errorbar(a, [r["mu"] for r in mine], [r["mu_err"] for r in mine], marker="o",
+                       ms=4, capsize=2, color=f"C{k}", label=f"N = {n}")
+        if np.isfinite(rt.a_t):
+            ax_at.errorbar([n], [rt.a_t], [rt.a_t_err], marker="s", capsize=3, color=f"C{k}")
+    ax_mu.axhline(0, color="0.6", lw=0.8)
+    ax_mu.set_xlabel("A")
+    ax_mu.set_ylabel(f"mu at I = {INERTIAL_NUMBER:g}")
+    ax_mu.legend(fontsize=8)
+    ax_at.set_xscale("log")
+    ax_at.set_xticks(list(result), [str(n) for n in result])
+    ax_at.xaxis.set_minor_locator(matplotlib.ticker.NullLocator())
+    ax_at.set_xlim(min(result) / 1.5, max(result) * 1.5)
+    ax_at.set_xlabel("N")
+    ax_at.set_ylabel("A_t (mu extrapolated to 0)")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("size", type=Path, help="directory of scripts/sweeps/size.toml")
+    p.add_argument("campaign", type=Path, nargs="?",
+                   help="directory of scripts/sweeps/quasistatic.toml (its N = 1000)")
+    p.add_argument("-o", "--output", type=Path, help="write table.md, a_t_vs_n.png, points.csv")
+    args = p.parse_args(argv)
+    rows = read(args.size)
+    if args.campaign:
+        rows += read(args.campaign)
+    if not rows:
+        raise SystemExit("size_study: no done points at I = 3e-3 yet")
+    result = transition(rows)
+    text = markdown(result)
+    print(text)
+    if args.output:
+        args.output.mkdir(parents=True, exist_ok=True)
+        (args.output / "table.md").write_text(text + "\n")
+        figure(result, args.output / "a_t_vs_n.png")
+        with (args.output / "points.csv").open("w", newline="") as fh:
+            w = csv.DictWriter(fh, fieldnames=list(rows[0]))
+            w.writeheader()
+            w.writerows(sorted(rows, key=lambda r: (r["particles"], r["activity"])))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
