@@ -395,8 +395,8 @@ def test_make_report_writes_every_file(tmp_path):
     out = tmp_path / "report"
     expected = ["mu_of_i", "phi_of_i", "mu_c_of_a", "mu_parameters_of_a", "newtonian",
                 "phi_c_of_a", "delta_sigma_of_a", "delta_z_of_a", "angles_of_a",
-                "frac_dz2_of_a", "dz_histograms", "g_of_gamma", "g_c_of_phi",
-                "phase_diagram_a_i", "phase_diagram_phi_gamma"]
+                "stress_readings_of_a", "frac_dz2_of_a", "dz_histograms", "g_of_gamma",
+                "g_c_of_phi", "phase_diagram_a_i", "phase_diagram_phi_gamma"]
     md = (out / "report.md").read_text()
     for name in expected:
         png = out / f"{name}.png"
@@ -415,6 +415,36 @@ def test_make_report_writes_every_file(tmp_path):
     assert {"A_t", "mu_c", "delta_mu", "i_0", "a", "phi_c", "b", "c", "phi_t", "G_c"} <= {
         r["parameter"] for r in rows}
     assert "A_t" in md and "±" in md
+
+
+def test_stress_readings_figure_plots_each_reading_over_its_own_pressure():
+    """friction mu_R / pressure_R and (sigma_xx - sigma_yy) / pressure_R per reading; an
+    index without the readings gets a note instead."""
+    from matplotlib.figure import Figure
+
+    from activegran.analysis.figures import STRESS_READINGS, plot_stress_readings
+
+    a = np.array([0.0, 0.5, 1.0])
+    qs = {"activity": a, "mu": np.full(3, 0.3), "mu_err": np.full(3, 0.01),
+          "delta_sigma": np.zeros(3), "delta_sigma_err": np.full(3, 0.01)}
+    for k, (r, _) in enumerate(STRESS_READINGS):
+        qs[f"pressure_{r}"] = 1.0 + (k + 1) * a
+        qs[f"mu_{r}"] = 0.3 - 0.1 * a
+        qs[f"delta_sigma_{r}"] = 0.05 * (k + 1) * a
+        for q in ("pressure", "mu", "delta_sigma"):
+            qs[f"{q}_{r}_err"] = np.full(3, 0.01)
+    ax_mu, ax_ds = Figure().subplots(1, 2)
+    plot_stress_readings(ax_mu, ax_ds, qs)
+    lines_mu = [ln.get_ydata() for ln in ax_mu.get_lines()]
+    lines_ds = [ln.get_ydata() for ln in ax_ds.get_lines()]
+    for k, (r, _) in enumerate(STRESS_READINGS):
+        want_mu = qs[f"mu_{r}"] / qs[f"pressure_{r}"]
+        want_ds = qs[f"delta_sigma_{r}"] / qs[f"pressure_{r}"]
+        assert any(np.allclose(y, want_mu) for y in lines_mu), r
+        assert any(np.allclose(y, want_ds) for y in lines_ds), r
+    bare = Figure().subplots(1, 2)
+    plot_stress_readings(*bare, {"activity": a, "mu": qs["mu"]})
+    assert "no stress readings" in bare[0].texts[0].get_text()
 
 
 def test_make_report_degrades_with_one_inertial_number_per_activity(tmp_path):

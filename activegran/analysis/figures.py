@@ -162,3 +162,37 @@ def _plot_parameter(ax, activity, value, error, label, **kw):
         ax.errorbar(activity[finite], value[finite], yerr=error_bars(error[finite]), fmt="o-",
                     ms=4, capsize=2, label=label, **kw)
     return finite.any()
+
+
+# the stress readings of docs/model.md 6 (columns pressure_R, mu_R, delta_sigma_R)
+STRESS_READINGS = (("ck", "contact + kinetic"), ("ca", "contact + active"),
+                   ("cka", "contact + kinetic + active (LAMMPS, fix virial on)"),
+                   ("cs", "contact + swim"), ("cks", "contact + kinetic + swim"))
+
+
+def plot_stress_readings(ax_mu, ax_ds, qs: Table):
+    """At the smallest I of each A: the friction ``mu_R / pressure_R`` and the normal stress
+    difference ``delta_sigma_R / pressure_R`` that each stress reading gives (what a run whose
+    barostat held that reading at P would report), with the contact stress's own ``mu`` and
+    ``delta_sigma`` for reference.  Errors combine the two parts' as if independent."""
+    if "mu_cka" not in qs:
+        for ax in (ax_mu, ax_ds):
+            note_on_axes(ax, "the index has no stress readings (written before them)")
+        return
+    a = np.asarray(qs["activity"], float)
+    for ax, name in ((ax_mu, "mu"), (ax_ds, "delta_sigma")):
+        ax.errorbar(a, column(qs, name), yerr=error_bars(column(qs, name + "_err")), fmt="o-",
+                    ms=4, lw=1.2, capsize=2, color="k", label="contact (mu, delta_sigma)")
+        for k, (reading, label) in enumerate(STRESS_READINGS):
+            p, ep = column(qs, f"pressure_{reading}"), column(qs, f"pressure_{reading}_err")
+            v, ev = column(qs, f"{name}_{reading}"), column(qs, f"{name}_{reading}_err")
+            with np.errstate(divide="ignore", invalid="ignore"):
+                r = v / p
+                er = np.abs(r) * np.hypot(ev / v, ep / p)
+            ax.errorbar(a, r, yerr=error_bars(er), fmt="s--", ms=3, lw=0.9, capsize=2,
+                        color=f"C{k}", label=label)
+        ax.axhline(0.0, color="0.6", lw=0.8)
+        ax.set_xlabel(r"activity $A$")
+    ax_mu.set_ylabel(r"friction $\mu_R / p_R$")
+    ax_ds.set_ylabel(r"$(\sigma_{xx} - \sigma_{yy}) / p_R$")
+    legend(ax_mu, fontsize=7)

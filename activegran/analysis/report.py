@@ -30,6 +30,7 @@ from activegran.analysis.figures import (
     plot_orientation,
     plot_phase_diagram_ai,
     plot_phase_diagram_phi_gamma,
+    plot_stress_readings,
     plot_versus_activity,
 )
 from activegran.analysis.fit_parameters import CSV_FIELDS, _markdown, _parameters, _write_csv
@@ -186,6 +187,13 @@ def make_report(index, out_dir, *, rheology: RheologyFits | None = None,
         "harmonic), with block errors; hollow: undetermined (amplitude not above the "
         "noise floor, dashed in the lower panels).",
         angles)
+    add("stress_readings_of_a.png", (11, 4.5),
+        "At the smallest I of each A, the friction and the normal stress difference that each "
+        "reading of the stress gives, relative to its own normal stress (docs/model.md 6): "
+        "the contact stress alone (black, what the barostat holds), with the kinetic stress, "
+        "with the active forces' virial on unwrapped positions (LAMMPS's fix virial) or on "
+        "the displacements since the shear began (the swim stress).",
+        lambda f: plot_stress_readings(*f.subplots(1, 2), qs))
     add("frac_dz2_of_a.png", (6, 4.5),
         "Fraction of grains with delta_Z_i near 2 against A, one line per I.",
         lambda f: plot_versus_activity(f.add_subplot(), table, "frac_dz2",
