@@ -437,7 +437,7 @@ def test_stress_readings_figure_plots_each_reading_over_its_own_pressure():
     plot_stress_readings(ax_mu, ax_ds, qs)
     lines_mu = [ln.get_ydata() for ln in ax_mu.get_lines()]
     lines_ds = [ln.get_ydata() for ln in ax_ds.get_lines()]
-    for k, (r, _) in enumerate(STRESS_READINGS):
+    for r, _ in STRESS_READINGS:
         want_mu = qs[f"mu_{r}"] / qs[f"pressure_{r}"]
         want_ds = qs[f"delta_sigma_{r}"] / qs[f"pressure_{r}"]
         assert any(np.allclose(y, want_mu) for y in lines_mu), r
