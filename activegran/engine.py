@@ -168,7 +168,9 @@ class Engine(Phases):
 
     @ti.kernel
     def refresh(self):
-        """Rebuild the lists and re-evaluate forces at the present state (no motion)."""
+        """Rebuild the lists and re-evaluate forces at the present state (no motion); the
+        body axes from the angles (call it after setting theta from outside)."""
+        self._set_axes()
         self._phase_decide(True)
         self._phase_bin()
         self._phase_forces(False)

@@ -82,8 +82,7 @@ class ForcePhase:
                         nl.xi[b, i, k] = 0.0
                 va = ti.Vector.zero(ti.f64, 8)   # e^a r^b: unwrapped r, r since the start
                 if fa != 0.0:
-                    th = self.theta[b, i]
-                    e = ti.Vector([ti.cos(th), ti.sin(th)])
+                    e = self.axis[b, i]
                     f += fa * e
                     r = self.unwrapped(b, i, ri)
                     q = r - self.x_start[b, i]

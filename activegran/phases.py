@@ -38,6 +38,26 @@ MODE_COMPRESS = 0  # isotropic pressure control, no shear, no activity (docs/mod
 MODE_SHEAR = 1     # Lees-Edwards shear, barostat on L_y, activity on (docs/model.md 4)
 
 
+# below this angle [rad] a turn of the axis uses the Taylor series of cos and sin (to a^6, a^7:
+# the next terms are under 1e-20); a larger one calls them
+SMALL_TURN = 0.01
+
+
+@ti.func
+def turned(e, a):
+    """The unit vector e turned by the angle a, renormalised (one Newton step for 1/|e|, so
+    rounding cannot make |e| drift over a run)."""
+    c, s = 0.0, 0.0
+    if ti.abs(a) < SMALL_TURN:
+        a2 = a * a
+        c = 1.0 - 0.5 * a2 * (1.0 - a2 / 12.0 * (1.0 - a2 / 30.0))
+        s = a * (1.0 - a2 / 6.0 * (1.0 - a2 / 20.0 * (1.0 - a2 / 42.0)))
+    else:
+        c, s = ti.cos(a), ti.sin(a)
+    r = ti.Vector([c * e[0] - s * e[1], s * e[0] + c * e[1]])
+    return r * (1.5 - 0.5 * r.norm_sqr())
+
+
 def loop_chunk(iterations: int, threads: int, grains: int = 1) -> int:
     """Iterations (of ``grains`` grains each) a thread takes of a parallel loop: one contiguous
     chunk each, at least 512 grains (Taichi's own CPU loop splitting, which backend.init
@@ -103,6 +123,10 @@ class Phases(ForcePhase):
                                           self.diameter, self.mass)
         self.u = ti.Vector.field(2, f64, shape=(B, N))        # velocity at integer steps
         self.theta = ti.field(f64, shape=(B, N))
+        # the body axis e_i = (cos theta_i, sin theta_i), turned with theta every step of an
+        # active system (its active force reads it: no trigonometry a step); set from theta
+        # by refresh(), which the start of the shear calls
+        self.axis = ti.Vector.field(2, f64, shape=(B, N))
         self.omega = ti.field(f64, shape=(B, N))
         self.force = ti.Vector.field(2, f64, shape=(B, N))    # contacts + active
         self.torque = ti.field(f64, shape=(B, N))
@@ -177,6 +201,13 @@ class Phases(ForcePhase):
         lx = self.lx[b]
         d = self.offset[b] + self.offset_wraps[b] * lx
         return ti.Vector([r[0] + n[0] * lx + n[1] * d, r[1] + n[1] * self.ly[b]])
+
+    @ti.func
+    def _set_axes(self):
+        """e_i = (cos theta_i, sin theta_i) of every grain (after theta was set from outside)."""
+        for b, i in ti.ndrange(self.B, self.N):
+            th = self.theta[b, i]
+            self.axis[b, i] = ti.Vector([ti.cos(th), ti.sin(th)])
 
     @ti.func
     def _each(self, phase: ti.template(), advance: ti.template()):
@@ -292,6 +323,8 @@ class Phases(ForcePhase):
             self.up[b, i] = u + 0.5 * dt * self.force[b, i] * inv_m
             self.omegah[b, i] = w
             self.theta[b, i] += dt * w
+            if self.force_target[b] != 0.0:   # only an active system reads its axes
+                self.axis[b, i] = turned(self.axis[b, i], dt * w)
 
     @ti.func
     def _totals(self, b):

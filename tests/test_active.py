@@ -20,10 +20,12 @@ def _advance(e, steps):
 
 
 # ------------------------------------------------------------------ free active disk
-def test_free_disk_turns_with_its_spin_and_is_pushed_along_its_axis():
+@pytest.mark.parametrize("w0", [2.5, 40.0])   # a turn of 1e-3 and of 1.6e-2 rad a step
+def test_free_disk_turns_with_its_spin_and_is_pushed_along_its_axis(w0):
     """theta = theta0 + w0 t, and u, x follow the force F e(theta(t)) turning with the body:
-    u(t) = (F / (m w0)) (sin th - sin th0, cos th0 - cos th)."""
-    theta0, w0, force = 0.3, 2.5, 0.5
+    u(t) = (F / (m w0)) (sin th - sin th0, cos th0 - cos th); the axis the force reads is
+    turned every step (series below SMALL_TURN a step, cos and sin above)."""
+    theta0, force = 0.3, 0.5
     e = make_engine([[0.0, 0.0]], [[0.0, 0.0]], [1.0], (12.0, 12.0), force=force,
                     theta=[theta0], omega=[w0])
     t = _advance(e, 3000)
@@ -35,10 +37,12 @@ def test_free_disk_turns_with_its_spin_and_is_pushed_along_its_axis():
     u = c * np.array([math.sin(th) - math.sin(theta0), math.cos(theta0) - math.cos(th)])
     x = c * np.array([(math.cos(theta0) - math.cos(th)) / w0 - math.sin(theta0) * t,
                       (math.sin(theta0) - math.sin(th)) / w0 + math.cos(theta0) * t])
-    np.testing.assert_allclose(e.u.to_numpy()[0, 0], u, rtol=1e-6, atol=1e-9)
-    np.testing.assert_allclose(e.x.to_numpy()[0, 0], x, rtol=1e-6, atol=1e-9)
+    tol = 1e-6 * (w0 / 2.5) ** 2   # the kick's error, second order in the turn a step
+    np.testing.assert_allclose(e.u.to_numpy()[0, 0], u, rtol=tol, atol=1e-9)
+    np.testing.assert_allclose(e.x.to_numpy()[0, 0], x, rtol=tol, atol=1e-9)
     np.testing.assert_allclose(e.force.to_numpy()[0, 0], force * np.array([math.cos(th), math.sin(th)]),
-                               rtol=1e-9)
+                               rtol=1e-9, atol=1e-12)
+    assert np.linalg.norm(e.axis.to_numpy()[0, 0]) == pytest.approx(1.0, abs=1e-15)
 
 
 # ------------------------------------------------------------------ spin in the contact slip
