@@ -1,30 +1,45 @@
 """activegran against LAMMPS (GRANULAR, BROWNIAN): the same model, run side by side (docs/performance.md).
 
     python scripts/compare_lammps.py                          # throughput, N = 1000, 1 and 2 cores
-    python scripts/compare_lammps.py --physics --strain 4     # + mu, phi, Z of both at I = 0.1
+    python scripts/compare_lammps.py --physics --strain 4     # + the steady state of both at I = 0.1
+    python scripts/compare_lammps.py --physics --no-throughput --set flow.activity=0.6 --json r.json
+    python scripts/compare_lammps.py --table r.json           # that comparison again, as markdown
     python scripts/compare_lammps.py --ranks 1 --threads 1 --steps 2000 --keep
 
 LAMMPS is an optional benchmark / validation dependency, never a runtime one:
-``pip install 'lammps[mpi]==2025.7.22.4.0'`` (the wheel brings ``lmp``, and ``mpirun`` from the
-``mpich`` wheel).  The script
+``pip install 'lammps[mpi]==2025.7.22.4.0'`` (the wheel brings ``lmp``, the Python module ``lammps``
+with its ``liblammps``, and ``mpirun`` from the ``mpich`` wheel).  The script
 
 1. prepares a packing with activegran (random gas compressed isotropically to P, docs/model.md 4b) in a
    subprocess and writes it, with the affine profile ``u_x = gamma_dot y``, as a LAMMPS data file
-   (so both codes start shearing from the same grains, positions, spins and box);
+   (so both codes start shearing from the same grains, positions, spins and box; the cell is
+   centred on 0 in both, so the unwrapped positions of the active virial share their origin);
 2. writes the LAMMPS input of the same model and parameters (``in.shear``, see
    :func:`lammps_input` for the mapping, and ``docs/performance.md`` "Against LAMMPS");
 3. throughput: times a fixed number of sheared steps in both codes, one after the other on the same
    machine -- activegran in a fresh subprocess per thread count (Taichi fixes its thread pool once
-   per process), LAMMPS on each MPI rank count -- and prints particle-steps/s and the ratio;
+   per process), LAMMPS (``lmp``) on each MPI rank count -- and prints particle-steps/s and the ratio;
 4. ``--physics``: shears both from the same packing over ``--strain`` and prints the steady-state
-   ``mu``, ``phi``, ``Z`` (and ``sigma_yy/P``) of both with block-average errors.
+   averages of both (same transient, ``run.error_blocks`` block errors, samples every
+   ``run.observable_interval``), and the difference in units of the combined error:
+   ``mu, phi, Z``, the sliding fraction ``zeta``, ``delta_Z = 3 + zeta - Z``, ``delta_sigma =
+   sigma_xx/P - 1``, ``sigma_yy/P``; in an active run also the orientation statistics (``axis_ex``,
+   ``angle_ev``, their amplitudes and noise floors, activegran's own functions on the same
+   histograms) and the stress readings ``pressure_R, mu_R, delta_sigma_R`` (R in ck, ca, cka, cs,
+   cks: contact, kinetic, active virial with unwrapped positions, swim) with the active and swim
+   virial components.  The LAMMPS physics run goes through the ``lammps`` Python module
+   (:func:`lammps_driver`, one process): a ``fix external`` callback at the post-force stage of
+   every sample step (:class:`LammpsSampler`) reads ``compute pair/local`` (normal and tangential
+   force of each contact, at the half-step velocities the step's forces used: the Coulomb test of
+   zeta) and the grains (dipoles, velocities, image flags) for the histograms and the virials.
 
 Active runs (``--set flow.activity=A``): stock LAMMPS runs the same active model with
 ``atom_style hybrid sphere dipole`` (the dipole is the body axis e_i, unit length, exported from
 activegran's orientations), ``fix nve/sphere update dipole disc`` (the axis turns with the spin)
-and ``fix propel/self dipole F`` (BROWNIAN package: f = F e_i, F = A P d) with ``fix_modify ...
-virial no``, so that the active force adds nothing to the pressure the barostat holds, as in
-activegran.
+and ``fix propel/self dipole F`` (BROWNIAN package: f = F e_i, F = A P d).  Its virial (unwrapped
+positions) stays on but out of the pressure the barostat holds: the barostat and ``mu`` read
+``compute pressure NULL pair`` (contact stress only, as activegran's), the active virial is read
+apart with ``compute pressure NULL fix``.
 """
 
 from __future__ import annotations
@@ -68,6 +83,71 @@ def load_config(overrides: dict):
     from activegran import config
 
     return config.load(overrides=overrides)
+
+
+# ----------------------------------------------------------------------------- shared observables
+SLIDING_TOLERANCE = 1e-9   # LAMMPS rescales a sliding contact's |f_t| to mu_p F_n (to rounding)
+
+
+def active_snapshot(e, r, r0, mass, force: float, area: float) -> dict:
+    """The active forces' virial of one configuration in the pressure sign, as activegran
+    records it (``active_ab`` = (F/S) sum_i e_i^a r_i^b with r the unwrapped positions: what
+    LAMMPS's fix propel/self adds; ``swim_ab`` the same with r - r0, the displacement since the
+    shear began), the sum of the axes, the centre of mass R of r and ``origin_ab`` =
+    (F/S) sum_i e_i^a R^b, the part of active_ab that moves with the origin of r."""
+    e, r, r0, mass = (np.asarray(a, dtype=float) for a in (e, r, r0, mass))
+    out = {}
+    com = (mass[:, None] * r).sum(axis=0) / mass.sum()
+    se = e.sum(axis=0)
+    for name, t in (("active", np.einsum("ia,ib->ab", e, r)), ("swim", np.einsum("ia,ib->ab", e, r - r0)),
+                    ("origin", np.outer(se, com))):
+        t = force * t / area
+        out.update({f"{name}_{a}{b}": float(t[i, j]) for i, a in enumerate("xy")
+                    for j, b in enumerate("xy")})
+    out.update(sum_ex=float(se[0]), sum_ey=float(se[1]), com_x=float(com[0]), com_y=float(com[1]))
+    return out
+
+
+def orientation_histograms(theta, e, v, bins: int):
+    """The two orientation histograms of one configuration, binned as activegran's
+    ``Engine.observe``: the axis angle theta in [0, 2 pi) and the angle from e to the non-affine
+    velocity v in [-pi, pi) (grains at rest left out)."""
+    two_pi = 2.0 * np.pi
+    a = np.asarray(theta, dtype=float)
+    a = a - two_pi * np.floor(a / two_pi)
+    hx = np.bincount(np.minimum((a / two_pi * bins).astype(int), bins - 1), minlength=bins)
+    moving = (v * v).sum(axis=1) > 0.0
+    ang = np.arctan2(e[:, 0] * v[:, 1] - e[:, 1] * v[:, 0], (e * v).sum(axis=1))[moving]
+    hv = np.bincount(np.minimum(((ang + np.pi) / two_pi * bins).astype(int), bins - 1), minlength=bins)
+    return hx, hv
+
+
+def amplitude_errors(hists_x, hists_v, blocks: int) -> dict:
+    """Block errors of the orientation amplitudes ``amp_ex``, ``amp_ev`` (activegran gives their
+    noise floors only): the spread of 2 |c_k| over ``blocks`` contiguous blocks of samples."""
+    from activegran import observables, stats
+
+    out = {}
+    hists = {"x": np.asarray(hists_x, dtype=float), "v": np.asarray(hists_v, dtype=float)}
+    for _, amp, which, order, _, _ in observables.ORIENTATION:
+        h = hists[which]
+        out[amp + "_err"] = float("nan")
+        if h.ndim != 2 or h.shape[0] < blocks or blocks < 2:
+            continue
+        centres = observables.angle_centres(h.shape[1])[which]
+        usable = (h.shape[0] // blocks) * blocks
+        hb = h[h.shape[0] - usable:].reshape(blocks, -1, h.shape[1]).sum(axis=1)
+        amps = 2.0 * np.abs(stats.harmonic(hb, centres, order))
+        out[amp + "_err"] = float(np.std(amps, ddof=1) / math.sqrt(blocks))
+    return out
+
+
+# keys of activegran's steady-state summary that both codes report
+SUMMARY_KEYS = ("mu", "phi", "coordination", "sliding_fraction", "delta_z", "delta_sigma", "sigma_yy",
+                "sigma_xx")
+ORIENTATION_KEYS = ("axis_ex", "amp_ex", "angle_ev", "amp_ev")
+VIRIAL_PARTS = tuple(f"{name}_{ab}" for name in ("active", "swim", "origin")
+                     for ab in ("xx", "xy", "yx", "yy")) + ("sum_ex", "sum_ey", "com_x", "com_y")
 
 
 # ----------------------------------------------------------------------------- activegran side
@@ -120,20 +200,62 @@ def worker(spec: dict) -> dict:
         out.update(steps=steps, seconds=round(wall, 4), parallel=e.parallel,
                    particle_steps_per_s=cfg.system.particles * b * steps / wall)
         return out
-    summary = sim.run()[0]
-    from activegran import stats
+    p = cfg.flow.pressure
+    snaps = []   # per sample: the active virial of the configuration (active_snapshot)
+
+    def snapshot(s, _step):
+        while len(snaps) < len(s.tracks[0].samples):
+            snaps.append(activegran_snapshot(s))
+
+    summary = sim.run(callback=snapshot)[0]
+    from activegran import observables, stats
 
     track = sim.tracks[0]
-    kept = [s for s in track.samples if s["strain"] >= cfg.run.transient_strain]
-    p = cfg.flow.pressure
-    mu_yx, mu_yx_err = stats.block_average([-s["sigma_yx"] / p for s in kept], cfg.run.error_blocks)
-    out.update({k: float(summary[k]) for k in (
-        "mu", "mu_err", "phi", "phi_err", "coordination", "coordination_err", "sigma_yy",
-        "sigma_yy_err", "sliding_fraction", "strain_averaged")})
+    keep = [k for k, s in enumerate(track.samples) if s["strain"] >= cfg.run.transient_strain]
+    kept = [track.samples[k] for k in keep]
+    blocks = cfg.run.error_blocks
+    mu_yx, mu_yx_err = stats.block_average([-s["sigma_yx"] / p for s in kept], blocks)
+    keys = SUMMARY_KEYS + tuple(f"{q}_{r}" for r in observables.READINGS
+                                for q in ("pressure", "mu", "delta_sigma"))
+    for key in keys:
+        out[key], out[key + "_err"] = float(summary[key]), float(summary[key + "_err"])
+    for key in ("sigma_yy", "sigma_xx"):   # in units of P, as the LAMMPS side
+        out[key], out[key + "_err"] = out[key] / p, out[key + "_err"] / p
+    for key, value in summary.items():
+        if key.startswith(ORIENTATION_KEYS):
+            out[key] = value if isinstance(value, str) else float(value)
+    bins = cfg.engine.histogram_bins
+    out.update(amplitude_errors(np.array([track.hist_x[k] for k in keep]).reshape(-1, bins),
+                                np.array([track.hist_v[k] for k in keep]).reshape(-1, bins), blocks))
+    # the active and swim virial from the readings of the step means (ca - c, cs - c), and what
+    # the sample-step snapshots give for the rest (yx, the origin part, the axes, the centre)
+    series = {}
+    for name, r in (("active", "ca"), ("swim", "cs")):
+        series[f"{name}_xy"] = [s["mu"] - s[f"mu_{r}"] for s in kept]
+        series[f"{name}_yy"] = [s[f"pressure_{r}"] - s["sigma_yy"] / p for s in kept]
+        series[f"{name}_xx"] = [s[f"delta_sigma_{r}"] + s[f"pressure_{r}"] - s["sigma_xx"] / p
+                                for s in kept]
+    for key in VIRIAL_PARTS:
+        if key not in series:
+            scale = 1.0 if key.startswith(("sum_", "com_")) else 1.0 / p
+            series[key] = [snaps[k][key] * scale for k in keep if k < len(snaps)]
+    for key, values in series.items():
+        out[key], out[key + "_err"] = stats.block_average(values, blocks)
     out.update(mu_yx=mu_yx, mu_yx_err=mu_yx_err, steps=int(summary["steps"]), samples=len(kept),
-               seconds=round(sim.wall_time, 3),
+               strain_averaged=float(summary["strain_averaged"]), seconds=round(sim.wall_time, 3),
                particle_steps_per_s=cfg.system.particles * summary["steps"] / sim.wall_time)
     return out
+
+
+def activegran_snapshot(sim) -> dict:
+    """:func:`active_snapshot` of system 0 of a Simulation (its unwrapped positions, axes,
+    positions at the shear start, present active force)."""
+    e = sim.engine
+    th = e.theta.to_numpy()[0]
+    area = float(e.lx.to_numpy()[0] * e.ly.to_numpy()[0])
+    return active_snapshot(np.column_stack([np.cos(th), np.sin(th)]), e.unwrapped_positions()[0],
+                           e.x_start.to_numpy()[0], e.mass.to_numpy()[0],
+                           float(e.force_now.to_numpy()[0]), area)
 
 
 def _start_worker(spec: dict) -> subprocess.Popen:
@@ -302,6 +424,14 @@ def pair_coefficients(cfg, derived, centres) -> tuple[list[str], str]:
                    f"{100 * w / (2 * cfg.system.diameter_min):.1f} % of the exact pair value)")
 
 
+def lammps_sample_steps(cfg, derived) -> tuple[int, int]:
+    """LAMMPS steps between two samples (``run.observable_interval``, a multiple of the
+    coordination's stride) and that stride."""
+    sample = max(1, round(cfg.run.observable_interval / (derived.shear_rate * derived.time_step)))
+    every_z = 10 if sample >= 20 else 1
+    return max(every_z, (sample // every_z) * every_z), every_z
+
+
 def lammps_input(cfg, derived, centres, *, warmup: int, steps: int, physics: bool,
                  sample_steps: int = 0, area: float = 0.0) -> str:
     """The LAMMPS input of the model of docs/model.md 2-5 with activegran's parameters.
@@ -310,11 +440,24 @@ def lammps_input(cfg, derived, centres, *, warmup: int, steps: int, physics: boo
     grows at gamma_dot * L_y(t), the current height, as activegran's offset) with ``remap v``
     (an atom crossing y changes u_x by gamma_dot L_y; ghosts carry the image velocity through
     ``comm_modify vel yes``).  Barostat: ``y pressure P gain`` with gain = 1/(K T_b), i.e.
-    dL_y/dt = L_y (P_yy - P)/(K T_b), on the virial (contact) stress (``fix_modify press``), or
-    contact + kinetic (temp/deform) with ``barostat.stress = total``.  Locostat: ``fix momentum``
-    every step (activegran relaxes v_cm over 8e-4 tau, near pinning).  Activity: unit dipoles
-    as body axes turned by ``nve/sphere update dipole``, ``propel/self dipole F`` with its virial
-    off (the barostat holds the contact stress, as activegran's).
+    dL_y/dt = L_y (P_yy - P)/(K T_b), on the contact stress (``fix_modify press`` =
+    ``compute pressure NULL pair``), or contact + kinetic (temp/deform) with ``barostat.stress =
+    total``.  With ``remap v`` (which the tilt needs: one fix deform per run) the y dilation
+    moves the periodic images only, so all of it happens across the y boundary, whose ghosts
+    also carry dL_y/dt: fewer contacts act across that boundary than across any other line
+    (activegran rescales the positions affinely; the physics run counts them, see README in
+    media/lammps_active).  Locostat: ``fix momentum`` every step (activegran relaxes v_cm over
+    8e-4 tau, near pinning).  Activity: unit dipoles as body axes turned by ``nve/sphere update dipole``,
+    ``propel/self dipole F`` with its virial on (sum F e^a r^b, r unwrapped), which only
+    ``compute pact`` (``pressure NULL fix``) reads; fix deform/pressure, momentum, enforce2d and
+    the sampler's fix external (``fix_modify ... virial no``) add none.
+
+    physics: samples every ``sample_steps`` (:func:`lammps_sample_steps`): ``fix ave/time`` of the
+    contact stress (and the active virial) every step and of ``compute contact/atom`` every 10
+    steps; ``compute pair/local force p1 p2 p4 p10 p11 cutoff radius`` (pairs that overlap: total
+    normal force F_n with its dashpot, clipped at 0; tangential force f_t (x, y) and |f_t|;
+    r_ij = x_i - x_j) and ``fix external pf/callback`` for :class:`LammpsSampler`.  The input
+    then stops before ``run``: :func:`lammps_driver` sets the callback and runs.
     """
     active = cfg.flow.activity > 0
     rate = derived.shear_rate
@@ -346,14 +489,16 @@ def lammps_input(cfg, derived, centres, *, warmup: int, steps: int, physics: boo
     ]
     if active:
         L += [f"fix             propel all propel/self dipole {derived.active_force:.16g}",
-              "fix_modify      propel virial no   # the active force is not in the pressure"]
+              "fix_modify      propel virial yes   # sum F e^a r^b (r unwrapped): read by pact only"]
     if cfg.locostat.enabled:
         L.append("fix             locostat all momentum 1 linear 1 1 0")
-    L.append("compute         pvir all pressure NULL virial   # contact stress, compression > 0")
+    L.append("compute         pvir all pressure NULL pair   # contact stress, compression > 0")
+    if active:
+        L.append("compute         pact all pressure NULL fix    # the active virial (propel/self)")
     press = "pvir"
     if cfg.barostat.stress == "total":
         L += ["compute         tdef all temp/deform",
-              "compute         ptot all pressure tdef   # contact + kinetic (non-affine)"]
+              "compute         ptot all pressure tdef ke pair   # contact + kinetic (non-affine)"]
         press = "ptot"
     shear = f"xy erate/rescale {rate:.16g}"
     if cfg.barostat.enabled:
@@ -363,17 +508,22 @@ def lammps_input(cfg, derived, centres, *, warmup: int, steps: int, physics: boo
           "thermo_style    custom step time c_pvir[2] c_pvir[4] ly xy",
           "thermo_modify   flush yes"]
     if physics:
-        every_z = 10 if sample_steps >= 20 else 1
-        sample_steps = max(every_z, (sample_steps // every_z) * every_z)
+        _, every_z = lammps_sample_steps(cfg, derived)
+        pact = " c_pact[1] c_pact[2] c_pact[4]" if active else ""
         L += ["compute         cn all contact/atom",
               "compute         zmean all reduce ave c_cn",
               f"variable        phi equal {area:.16g}/(lx*ly)",
               f"fix             obs all ave/time 1 {sample_steps} {sample_steps} c_pvir[1] c_pvir[2] "
-              "c_pvir[4] v_phi file obs_stress.txt",
+              f"c_pvir[4] v_phi{pact} file obs_stress.txt",
               f"fix             obsz all ave/time {every_z} {sample_steps // every_z} {sample_steps} "
               "c_zmean file obs_z.txt",
+              "compute         contacts all pair/local force p1 p2 p4 p10 p11 cutoff radius",
+              f"fix             sample all external pf/callback {sample_steps} {sample_steps}"
+              "   # LammpsSampler, after propel: sees the step's whole force",
+              "fix_modify      sample energy no virial no",
               f"thermo          {max(sample_steps, steps // 20)}",
-              f"run             {steps}"]
+              f"# run {steps}: issued by scripts/compare_lammps.py (lammps_driver) once the "
+              "callback of fix sample is set"]
     else:
         L += [f"thermo          {max(1, warmup + steps)}",
               f"run             {warmup}",
@@ -410,23 +560,244 @@ def loop_time(log: str) -> tuple[float, int, int]:
     return float(t), int(s), int(n)
 
 
+class LammpsSampler:
+    """The callback of ``fix sample`` (fix external) in the LAMMPS physics run: called at the
+    post-force stage of step 0 (the positions at the shear start, by atom ID) and of every sample
+    step, after the pair forces and the active force (``fix sample`` is defined after ``propel``).
+
+    At that stage the positions, the contact list and the half-step velocities (ghosts with their
+    Lees-Edwards image velocity) are those the step's forces came from, so ``compute contacts``
+    (pair/local, through ``single()``) gives each contact's F_n and |f_t| as the step had them:
+    a contact slides when |f_t| >= mu_p F_n (1 - SLIDING_TOLERANCE) -- LAMMPS rescales it to the
+    Coulomb limit, activegran counts the trial force above it; F_n = 0 counts as sliding in both.
+    The full-step velocities are u + (dt/2) f/m (what nve/sphere's final_integrate makes; fix
+    momentum then shifts every grain alike, which the non-affine frame removes again).  Per
+    sample it keeps the orientation histograms, the kinetic stress, zeta, the active virial
+    (:func:`active_snapshot`, unwrapped ``x + ix L_x + iy xy``, ``y + iy L_y``), the share of
+    the contacts across the periodic y boundary (:meth:`boundary_contacts`) and checks:
+    the contact stress summed over the listed contacts against ``compute pvir``, and the active
+    virial against ``compute pact``.  Exceptions are kept and re-raised after the run (ctypes
+    would swallow them)."""
+
+    def __init__(self, lmp, spec: dict):
+        self.lmp = lmp
+        self.mu_p = float(spec["friction"])
+        self.force = float(spec["active_force"])
+        self.rate = float(spec["shear_rate"])
+        self.dt = float(spec["time_step"])
+        self.bins = int(spec["bins"])
+        self.img = {k: int(lmp.extract_setting(k)) for k in ("IMGMASK", "IMGMAX", "IMGBITS")}
+        self.r0 = None
+        self.setup: dict = {}   # compute pvir of the setup step
+        self.rows: list[dict] = []
+        self.error: str | None = None
+
+    def __call__(self, _caller, step, nlocal, tag, _x, fext):
+        fext[:] = 0.0   # fix external adds this to the forces: nothing
+        if self.error is None:
+            try:
+                self.sample(int(step), int(nlocal), np.asarray(tag).reshape(-1))
+            except Exception as exc:   # noqa: BLE001 -- reported after the run
+                import traceback
+
+                self.error = f"{exc!r} at step {step}\n{traceback.format_exc()}"
+
+    def sample(self, step: int, n: int, tag):
+        from lammps import LMP_STYLE_GLOBAL, LMP_STYLE_LOCAL, LMP_TYPE_ARRAY, LMP_TYPE_VECTOR
+
+        lmp, img = self.lmp, self.img
+        lo, hi, xy, _, _, _, _ = lmp.extract_box()
+        lx, ly = hi[0] - lo[0], hi[1] - lo[1]
+        area = lx * ly
+        order = np.argsort(tag)
+        atom = {k: np.array(lmp.numpy.extract_atom(k))[:n][order] for k in ("x", "v", "f", "rmass", "image")}
+        x, v, f, m = atom["x"][:, :2], atom["v"][:, :2], atom["f"][:, :2], atom["rmass"]
+        im = atom["image"].astype(np.int64)
+        ix = (im & img["IMGMASK"]) - img["IMGMAX"]
+        iy = ((im >> img["IMGBITS"]) & img["IMGMASK"]) - img["IMGMAX"]
+        r = np.column_stack([x[:, 0] + ix * lx + iy * xy, x[:, 1] + iy * ly])
+        pvir = np.array(lmp.numpy.extract_compute("pvir", LMP_STYLE_GLOBAL, LMP_TYPE_VECTOR))
+        if step == 0:   # the setup step: where the shear starts
+            self.r0 = r
+            self.setup = dict(pxx=pvir[0], pyy=pvir[1], pxy=pvir[3])
+            return
+        row = dict(step=step, box_centre_x=0.5 * (lo[0] + hi[0]), box_centre_y=0.5 * (lo[1] + hi[1]))
+        # contacts: F_n, f_t (x, y), |f_t|, r_ij (x, y) of the pairs that overlap
+        pl = lmp.numpy.extract_compute("contacts", LMP_STYLE_LOCAL, LMP_TYPE_ARRAY)
+        pl = np.zeros((0, 6)) if pl is None else np.array(pl).reshape(-1, 6)
+        fn, ftx, fty, ft, dx, dy = pl.T
+        slides = ft >= self.mu_p * fn * (1.0 - SLIDING_TOLERANCE)
+        row.update(contacts=len(fn), sliding=int(slides.sum()), clipped=int(np.sum(fn <= 0.0)),
+                   zeta=float(slides.mean()) if len(fn) else 0.0, z_pairs=2.0 * len(fn) / n)
+        row["across_y"], row["across_y_homogeneous"] = self.boundary_contacts(n, lo[1], hi[1], dy, ly)
+        dist = np.hypot(dx, dy)
+        fx = fn * dx / np.where(dist > 0, dist, 1) + ftx
+        fy = fn * dy / np.where(dist > 0, dist, 1) + fty
+        row.update(sigma_xx=np.sum(fx * dx) / area, sigma_yy=np.sum(fy * dy) / area,
+                   sigma_xy=np.sum(fx * dy) / area, sigma_yx=np.sum(fy * dx) / area)
+        row["check_contact"] = float(max(abs(row["sigma_xx"] - pvir[0]), abs(row["sigma_yy"] - pvir[1]),
+                                         abs(row["sigma_yx"] - pvir[3])))
+        # the full-step, non-affine velocities: kinetic stress and the e-v histogram
+        u = v + 0.5 * self.dt * f / m[:, None]
+        w = u.copy()
+        w[:, 0] -= self.rate * x[:, 1]
+        mass = m.sum()
+        vcm = (m[:, None] * w).sum(axis=0) / mass
+        kin = (np.einsum("i,ia,ib->ab", m, w, w) - mass * np.outer(vcm, vcm)) / area
+        row.update(kinetic_xx=kin[0, 0], kinetic_xy=kin[0, 1], kinetic_yy=kin[1, 1])
+        if self.force > 0:
+            e = np.array(lmp.numpy.extract_atom("mu"))[:n][order][:, :2]
+            row["hist_x"], row["hist_v"] = orientation_histograms(np.arctan2(e[:, 1], e[:, 0]), e,
+                                                                  w - vcm, self.bins)
+            row.update(active_snapshot(e, r, self.r0, m, self.force, area))
+            pact = np.array(lmp.numpy.extract_compute("pact", LMP_STYLE_GLOBAL, LMP_TYPE_VECTOR))
+            row["check_active"] = float(max(abs(row["active_xx"] - pact[0]), abs(row["active_yy"] - pact[1]),
+                                            abs(row["active_xy"] - pact[3])))
+        self.rows.append(row)
+
+    def boundary_contacts(self, n: int, ylo: float, yhi: float, dy, ly: float) -> tuple[float, float]:
+        """The share of the contacts that act across the periodic y boundary (a partner image
+        outside [ylo, yhi) in the contact list), and the share a packing homogeneous across that
+        line would have, mean |r_ij^y| / L_y."""
+        lmp = self.lmp
+        nlist = lmp.numpy.get_neighlist(lmp.find_compute_neighlist("contacts"))
+        nall = n + int(lmp.extract_global("nghost"))
+        x = np.array(lmp.numpy.extract_atom("x", nelem=nall))[:, :2]
+        rad = np.array(lmp.numpy.extract_atom("radius", nelem=nall))
+        pairs = [(i, np.asarray(js)) for i, js in (nlist.get(k) for k in range(nlist.size))]
+        if not pairs or len(dy) == 0:
+            return 0.0, 0.0
+        ii = np.concatenate([np.full(len(js), i) for i, js in pairs])
+        jj = np.concatenate([js for _, js in pairs]) & 0x1FFFFFFF   # NEIGHMASK
+        d = x[ii] - x[jj]
+        touch = (d * d).sum(axis=1) < (rad[ii] + rad[jj]) ** 2
+        yj = x[jj[touch], 1]
+        across = np.sum((jj[touch] >= n) & ((yj < ylo) | (yj >= yhi)))
+        return float(across / max(touch.sum(), 1)), float(np.mean(np.abs(dy)) / ly)
+
+    def arrays(self) -> dict:
+        """The samples as arrays, one row per sample step (for np.savez)."""
+        out = {k: np.array([row[k] for row in self.rows]) for k in (self.rows[0] if self.rows else {})}
+        out.update({f"setup_{k}": np.array(v) for k, v in self.setup.items()})
+        return out
+
+
+def lammps_driver(spec: dict) -> dict:
+    """Runs in its own process (``--lammps-driver``): the physics input ``in.physics`` of the
+    work directory through the ``lammps`` Python module on one process, with
+    :class:`LammpsSampler` as the callback of ``fix sample``; writes ``samples_lammps.npz``."""
+    try:
+        from lammps import lammps
+    except (ImportError, OSError) as exc:
+        raise CompareError(f"the lammps Python module does not load ({exc}): {INSTALL_HINT}") from None
+    os.chdir(spec["workdir"])
+    lmp = lammps(cmdargs=["-log", "log.physics", "-screen", "none", "-nocite"])
+    try:
+        lmp.file("in.physics")
+        sampler = LammpsSampler(lmp, spec)
+        lmp.set_fix_external_callback("sample", sampler)
+        lmp.fix_external_set_virial_global("sample", [0.0] * 6)
+        t0 = time.perf_counter()
+        lmp.command(f"run {int(spec['steps'])}")
+        seconds = time.perf_counter() - t0
+        if sampler.error:
+            raise CompareError(f"the LAMMPS sampler failed: {sampler.error}")
+        np.savez("samples_lammps.npz", **sampler.arrays())
+    finally:
+        lmp.close()
+    return dict(seconds=round(seconds, 3), samples=len(sampler.rows))
+
+
+def lammps_library_env() -> dict:
+    """The environment of a process that loads liblammps: the mpich wheel's libmpi on
+    LD_LIBRARY_PATH (what the wheel's ``lmp`` launcher adds too), one OpenMP thread."""
+    env = dict(os.environ, OMP_NUM_THREADS="1")
+    try:
+        from importlib import metadata
+
+        libs = [p.locate() for p in metadata.files("mpich") or [] if "libmpi.so" in str(p)]
+    except Exception:   # noqa: BLE001 -- no mpich wheel: the system's MPI, if any
+        libs = []
+    if libs:
+        d = str(Path(libs[0]).resolve().parent)
+        env["LD_LIBRARY_PATH"] = ":".join(v for v in (env.get("LD_LIBRARY_PATH"), d) if v)
+    return env
+
+
+def run_lammps_driver(spec: dict, log) -> dict:
+    """This script again, as a subprocess running :func:`lammps_driver`; its JSON result."""
+    cmd = [sys.executable, str(Path(__file__).resolve()), "--lammps-driver", json.dumps(spec)]
+    proc = subprocess.run(cmd, capture_output=True, text=True, env=lammps_library_env())
+    log.write(proc.stdout + proc.stderr)
+    for line in proc.stdout.splitlines()[::-1]:
+        if line.startswith(WORKER_TAG):
+            return json.loads(line[len(WORKER_TAG):])
+    lam_log = Path(spec["workdir"]) / "log.physics"
+    err = [ln for ln in (lam_log.read_text() if lam_log.exists() else "").splitlines() if "ERROR" in ln]
+    tail = err[:1] or (proc.stderr or proc.stdout).strip().splitlines()[-1:] or ["no output"]
+    raise CompareError(f"LAMMPS physics run failed: {tail[0].strip()} (see {lam_log})")
+
+
 def lammps_physics(workdir: Path, cfg, derived, transient: float) -> dict:
-    """Steady-state averages from the ave/time files (same samples and blocks as activegran)."""
-    from activegran import stats
+    """Steady-state averages of the LAMMPS run (same transient and blocks as activegran): the
+    stresses from the ave/time files (every step), Z from compute contact/atom (every 10 steps),
+    the rest from the sampler's snapshots of the sample steps (``samples_lammps.npz``)."""
+    from activegran import observables, stats
 
     st = np.loadtxt(workdir / "obs_stress.txt", comments="#", ndmin=2)
     zz = np.loadtxt(workdir / "obs_z.txt", comments="#", ndmin=2)
-    strain = st[:, 0] * derived.time_step * derived.shear_rate
+    smp = dict(np.load(workdir / "samples_lammps.npz"))
+    steps = st[:, 0].astype(int)
+    strain = steps * derived.time_step * derived.shear_rate
     keep = strain >= transient
     zmap = dict(zip(zz[:, 0].astype(int), zz[:, 1]))
+    where = {int(s): k for k, s in enumerate(smp.get("step", []))}
+    missing = [int(s) for s in steps[keep] if int(s) not in where]
+    if missing:
+        raise CompareError(f"the LAMMPS sampler has no sample at step {missing[0]}")
+    rows = [where[int(s)] for s in steps[keep]]
+
+    def snap(key):
+        return smp[key][rows]
+
     p = cfg.flow.pressure
     blocks = cfg.run.error_blocks
+    active = cfg.flow.activity > 0
+    s = st[keep]
+    z = np.array([zmap.get(int(k), np.nan) for k in s[:, 0]])
+    series = dict(mu=-s[:, 3] / p, phi=s[:, 4], coordination=z, sigma_yy=s[:, 2] / p,
+                  sigma_xx=s[:, 1] / p, sliding_fraction=snap("zeta"), delta_sigma=s[:, 1] / p - 1.0,
+                  delta_z=3.0 + snap("zeta") - z, z_pairs=snap("z_pairs"),
+                  mu_xy=-snap("sigma_xy") / p,
+                  clipped_share=snap("clipped") / np.maximum(snap("contacts"), 1))
+    if "across_y" in smp:   # runs of this script before it counted them lack it
+        series["across_y"] = snap("across_y")
+        series["across_y_homogeneous"] = snap("across_y_homogeneous")
+    zero = np.zeros(len(s))
+    v = dict(sigma_xx=s[:, 1], sigma_xy=s[:, 3], sigma_yy=s[:, 2],
+             kinetic_xx=snap("kinetic_xx"), kinetic_xy=snap("kinetic_xy"), kinetic_yy=snap("kinetic_yy"),
+             active_xx=s[:, 5] if active else zero, active_yy=s[:, 6] if active else zero,
+             active_xy=s[:, 7] if active else zero)
+    for ab in ("xx", "xy", "yy"):
+        v[f"swim_{ab}"] = snap(f"swim_{ab}") if active else zero
+    series.update(observables.readings(v, p))
+    for key in VIRIAL_PARTS:
+        if key in ("active_xx", "active_xy", "active_yy"):   # LAMMPS's fix virial, every step
+            series[key] = v[key] / p
+        elif active:
+            series[key] = snap(key) * (1.0 if key.startswith(("sum_", "com_")) else 1.0 / p)
     out = {}
-    for key, values in (("mu", -st[keep, 3] / p), ("phi", st[keep, 4]), ("sigma_yy", st[keep, 2] / p),
-                        ("coordination", [zmap.get(int(s), np.nan) for s in st[keep, 0]])):
+    for key, values in series.items():
         out[key], out[key + "_err"] = stats.block_average(values, blocks)
-    out["samples"] = int(keep.sum())
-    out["strain_averaged"] = float(strain[keep][-1] - transient) if keep.any() else 0.0
+    if active:
+        hx, hv = snap("hist_x"), snap("hist_v")
+        out.update(observables.orientation_summary(hx, hv, cfg.system.particles, blocks))
+        out.update(amplitude_errors(hx, hv, blocks))
+        out["check_active"] = float(np.max(smp["check_active"]) / p)
+    out.update(samples=int(keep.sum()), check_contact=float(np.max(smp["check_contact"]) / p),
+               box_centre=float(np.max(np.abs(np.r_[smp["box_centre_x"], smp["box_centre_y"]]))),
+               setup_pressure=float(smp.get("setup_pyy", np.nan)) / p,
+               strain_averaged=float(strain[keep][-1] - transient) if keep.any() else 0.0)
     return out
 
 
@@ -460,23 +831,98 @@ def print_throughput(rows: list[dict]):
               f"{ratio:>18}")
 
 
+ANGLE_PERIODS = {"axis_ex": 180.0, "angle_ev": 360.0}   # differences of angles are wrapped
+
+
+def comparison_rows(ag: dict, lm: dict, active: bool) -> list[tuple]:
+    """(label, key, activegran value, error, LAMMPS value, error, difference, difference in
+    units of the combined error) of each compared quantity.  An undetermined angle (amplitude
+    not above its noise floor) is given by its raw value, without error, and marked ``raw``."""
+    from activegran import observables
+
+    spec = [("mu", "mu"), ("phi", "phi"), ("Z", "coordination"), ("zeta", "sliding_fraction"),
+            ("delta_Z", "delta_z"), ("delta_sigma", "delta_sigma"), ("sigma_yy/P", "sigma_yy")]
+    if active:
+        spec += [("axis_ex [deg]", "axis_ex"), ("amp_ex", "amp_ex"), ("amp_ex noise floor", "amp_ex_floor"),
+                 ("angle_ev [deg]", "angle_ev"), ("amp_ev", "amp_ev"),
+                 ("amp_ev noise floor", "amp_ev_floor")]
+        spec += [(f"{q}_{r}", f"{q}_{r}") for r in observables.READINGS
+                 for q in ("pressure", "mu", "delta_sigma")]
+        spec += [(f"{k}/P", k) for k in VIRIAL_PARTS if not k.startswith(("sum_", "com_"))]
+        spec += [(k, k) for k in VIRIAL_PARTS if k.startswith(("sum_", "com_"))]
+    rows = []
+    for label, key in spec:
+        vals = []
+        for d in (ag, lm):
+            v, e = d.get(key, np.nan), d.get(key + "_err", np.nan)
+            if key in ANGLE_PERIODS and not np.isfinite(v):    # undetermined: the raw angle
+                v, e = d.get(key + "_raw", np.nan), "raw"
+            vals += [v, e]
+        a, ea, b, eb = vals
+        diff = b - a
+        if key in ANGLE_PERIODS:
+            per = ANGLE_PERIODS[key]
+            diff = (diff + per / 2) % per - per / 2
+        comb = math.hypot(*(x if isinstance(x, float) else np.nan for x in (ea, eb)))
+        resolved = comb > 1e-9 * max(1.0, abs(a), abs(b))   # not a constant (phi at fixed volume)
+        rows.append((label, key, a, ea, b, eb, diff, diff / comb if resolved else np.nan))
+    return rows
+
+
+def _pm(v, e, digits=4) -> str:
+    if not np.isfinite(v):
+        return "n/a"
+    if isinstance(e, str):
+        return f"{v:.{digits}f} ({e})"
+    return f"{v:.{digits}f} ± {e:.{digits}f}" if np.isfinite(e) else f"{v:.{digits}f}"
+
+
 def print_physics(ag: dict, lm: dict, cfg, strain: float, transient: float):
+    active = cfg.flow.activity > 0
     print(f"\nsteady state (A = {cfg.flow.activity:g}): I = {cfg.flow.inertial_number:g}, "
           f"N = {cfg.system.particles}, strain {strain:g} (averaged after {transient:g}), "
           "same initial packing")
-    print(f"{'':<12} {'activegran':>20} {'LAMMPS':>20} {'difference':>12}")
-
-    def pm(d, k):
-        v, e = d[k], d.get(k + "_err", float("nan"))
-        return f"{v:.4f} ± {e:.4f}" if np.isfinite(e) else f"{v:.4f}"
-
-    for label, key in (("mu", "mu"), ("phi", "phi"), ("Z", "coordination"), ("sigma_yy/P", "sigma_yy")):
-        diff = lm[key] - ag[key]
-        print(f"{label:<12} {pm(ag, key):>20} {pm(lm, key):>20} {diff:>+12.4f}")
-    print(f"{'samples':<12} {ag['samples']:>20} {lm['samples']:>20}")
+    print(f"{'':<20} {'activegran':>20} {'LAMMPS':>20} {'difference':>12} {'/ error':>8}")
+    for label, key, a, ea, b, eb, diff, sig in comparison_rows(ag, lm, active):
+        digits = 2 if key in ANGLE_PERIODS or key.startswith(("sum_", "com_")) else 4
+        print(f"{label:<20} {_pm(a, ea, digits):>20} {_pm(b, eb, digits):>20} {diff:>+12.{digits}f} "
+              f"{sig:>+8.2f}")
+    print(f"{'samples':<20} {ag['samples']:>20} {lm['samples']:>20}")
+    if active:
+        for code, d in (("activegran", ag), ("LAMMPS", lm)):
+            notes = [f"{k}: {d[k + '_note']}" for k in ("axis_ex", "angle_ev") if d.get(k + "_note")]
+            floors = ", ".join(f"{k} {d.get(k + '_floor', np.nan):.3g}" for k in ("amp_ex", "amp_ev"))
+            print(f"  {code}: noise floors {floors}" + ("; " + "; ".join(notes) if notes else ""))
     print("  mu = -sigma_xy/P from the contact stress alone in both (LAMMPS: compute pressure NULL "
-          "virial,\n  whose xy is sum r^x f^y, activegran's sigma_yx: its mu from that is "
-          f"{ag['mu_yx']:.4f}); Z from compute contact/atom.")
+          "pair,\n  whose xy is sum r^x f^y, activegran's sigma_yx: its mu from that is "
+          f"{ag['mu_yx']:.4f}; LAMMPS's sigma_xy from its contact list gives {lm['mu_xy']:.4f}); "
+          "Z from compute contact/atom\n  (from the contact list: "
+          f"{lm['z_pairs']:.4f}); zeta: |f_t| >= mu_p F_n at the step's half-step velocities.")
+    checks = (f"  checks: contact stress from the listed contacts vs compute pvir, largest "
+              f"deviation {lm['check_contact']:.1e} P")
+    if active:
+        checks += f"; active virial (sum F e^a r^b) vs compute pact {lm['check_active']:.1e} P"
+    print(checks + f"; LAMMPS box centre within {lm['box_centre']:.1e} of 0; contacts with "
+          f"F_n = 0 (dashpot-limited) {lm['clipped_share']:.3f} of all")
+    if "across_y" in lm:
+        print(f"  LAMMPS contacts across the periodic y boundary: {lm['across_y']:.4f} of all, "
+              f"against {lm['across_y_homogeneous']:.4f} for a packing homogeneous across it\n  "
+              "(fix deform/pressure with remap v dilates the box at that boundary alone, and its "
+              "ghosts carry dL_y/dt)")
+    print(f"  LAMMPS setup-step sigma_yy/P {lm['setup_pressure']:.3f} (steps 0 and 1 run before "
+          "fix deform/pressure has set its rates:\n  ghosts across y then lack the image velocity "
+          "gamma_dot L_y, and the dashpots of those contacts inflate the stress)")
+
+
+def markdown_table(ag: dict, lm: dict, active: bool) -> str:
+    """The comparison of :func:`comparison_rows` as a markdown table."""
+    lines = ["| quantity | activegran | LAMMPS | LAMMPS - activegran | / combined error |",
+             "|---|---|---|---|---|"]
+    for label, key, a, ea, b, eb, diff, sig in comparison_rows(ag, lm, active):
+        digits = 2 if key in ANGLE_PERIODS or key.startswith(("sum_", "com_")) else 4
+        lines.append(f"| {label} | {_pm(a, ea, digits)} | {_pm(b, eb, digits)} | {diff:+.{digits}f} | "
+                     f"{sig:+.2f} |")
+    return "\n".join(lines)
 
 
 # ----------------------------------------------------------------------------- main
@@ -507,7 +953,9 @@ def parser() -> argparse.ArgumentParser:
                         "activegran processes (a sweep's local executor), e.g. 2")
     p.add_argument("--repeat", type=int, default=1,
                    help="rounds of the throughput cases; the table gives each rate's median")
-    p.add_argument("--physics", action="store_true", help="also compare mu, phi, Z in steady state")
+    p.add_argument("--physics", action="store_true",
+                   help="also compare the steady state (mu, phi, Z, zeta, ...; active: orientation, "
+                        "stress readings)")
     p.add_argument("--no-throughput", action="store_true", help="skip the timing (with --physics)")
     p.add_argument("--strain", type=float, default=4.0, help="sheared strain of --physics (default 4)")
     p.add_argument("--transient", type=float, default=1.0, help="strain discarded before averaging")
@@ -522,7 +970,10 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--workdir", help="LAMMPS work directory (default: a temporary one)")
     p.add_argument("--keep", action="store_true", help="keep the LAMMPS work directory (inputs, logs)")
     p.add_argument("--json", help="also write all results to this JSON file")
+    p.add_argument("--table", nargs="+", metavar="JSON",
+                   help="print the --physics comparison of saved --json files as markdown, and stop")
     p.add_argument("--worker", help=argparse.SUPPRESS)
+    p.add_argument("--lammps-driver", help=argparse.SUPPRESS)
     return p
 
 
@@ -544,6 +995,13 @@ def main(argv=None) -> int:
     if args.worker:
         res = worker(json.loads(args.worker))
         print(WORKER_TAG + json.dumps(res), flush=True)
+        return 0
+    if args.lammps_driver:
+        res = lammps_driver(json.loads(args.lammps_driver))
+        print(WORKER_TAG + json.dumps(res), flush=True)
+        return 0
+    if args.table:
+        print_tables(args.table)
         return 0
     from activegran import units
 
@@ -589,7 +1047,7 @@ def main(argv=None) -> int:
                           "one after the other):")
                 print_throughput(results["throughput"])
             if args.physics:
-                results["physics"] = physics(args, cfg, d, over, lmp, mpirun, workdir, log)
+                results["physics"] = physics(args, cfg, d, over, workdir, log)
             ok = True
         finally:
             if args.json:
@@ -639,7 +1097,7 @@ def throughput(args, cfg, d, over, steps, lmp, mpirun, workdir, log) -> list[dic
     return rows
 
 
-def physics(args, cfg, d, over, lmp, mpirun, workdir, log) -> dict:
+def physics(args, cfg, d, over, workdir, log) -> dict:
     packing = workdir / "packing_physics.npz"
     t = args.threads[0]
     total_steps = math.ceil(args.strain / (d.shear_rate * d.time_step))
@@ -647,25 +1105,55 @@ def physics(args, cfg, d, over, lmp, mpirun, workdir, log) -> dict:
           f"({total_steps} steps) ...", flush=True)
     spec = dict(mode="physics", overrides=over, threads=t, strain=args.strain,
                 transient=args.transient, packing=str(packing))
+    t0 = time.perf_counter()
     ag = run_worker(spec, log)
+    ag_s = time.perf_counter() - t0
     pk = dict(np.load(packing))
     print(f"  packing: phi = {float(pk['phi']):.4f}, Z = {float(pk['z']):.3f}, p = {float(pk['p']):.4f}; "
           f"activegran shear {ag['seconds']:.1f} s", flush=True)
     centres = write_data(workdir / "packing.data", pk, cfg, d.shear_rate, args.type_bins)
     _, note = pair_coefficients(cfg, d, centres)
     area = float(np.sum(np.pi * pk["diameter"] ** 2 / 4))
-    sample = max(1, round(cfg.run.observable_interval / (d.shear_rate * d.time_step)))
+    sample, _ = lammps_sample_steps(cfg, d)
     script = lammps_input(cfg, d, centres, warmup=0, steps=total_steps, physics=True,
                           sample_steps=sample, area=area)
-    r = args.ranks[0]
-    print(f"physics: LAMMPS ({r} rank(s)), {total_steps} steps; damping: {note} ...", flush=True)
+    (workdir / "in.physics").write_text(script)
+    if args.ranks[0] != 1:
+        print(f"  note: the physics run uses one LAMMPS process (the Python module with its "
+              f"per-sample callback), not --ranks {args.ranks[0]}")
+    print(f"physics: LAMMPS (1 process, lammps Python module), {total_steps} steps, a sample every "
+          f"{sample}; damping: {note} ...", flush=True)
+    drv = dict(workdir=str(workdir), steps=total_steps, sample_steps=sample,
+               friction=cfg.contact.friction,
+               active_force=d.active_force if cfg.flow.activity > 0 else 0.0,
+               shear_rate=d.shear_rate, time_step=d.time_step, bins=cfg.engine.histogram_bins)
     t0 = time.perf_counter()
-    run_lammps(lmp, mpirun, r, workdir, script, "physics")
+    res = run_lammps_driver(drv, log)
     lam_s = time.perf_counter() - t0
     lm = lammps_physics(workdir, cfg, d, args.transient)
     print_physics(ag, lm, cfg, args.strain, args.transient)
-    print(f"  wall: activegran {ag['seconds']:.1f} s ({t} thread(s)), LAMMPS {lam_s:.1f} s ({r} rank(s))")
-    return dict(activegran=ag, lammps=lm, lammps_seconds=lam_s, damping=note)
+    print(f"  wall: activegran {ag['seconds']:.1f} s shear ({ag_s:.1f} s with the preparation, "
+          f"{t} thread(s)), LAMMPS {res['seconds']:.1f} s run ({lam_s:.1f} s with the start, 1 process)")
+    return dict(activegran=ag, lammps=lm, activegran_process_seconds=ag_s, lammps_seconds=lam_s,
+                lammps_run_seconds=res["seconds"], damping=note, sample_steps=sample,
+                strain=args.strain, transient=args.transient, activity=cfg.flow.activity,
+                inertial_number=cfg.flow.inertial_number, particles=cfg.system.particles)
+
+
+def print_tables(paths: list[str]):
+    """``--table``: the comparison of saved ``--json`` files again, as markdown."""
+    for path in paths:
+        try:
+            res = json.loads(Path(path).read_text())
+        except (OSError, ValueError) as exc:
+            raise CompareError(f"--table {path}: {exc}") from None
+        ph = res.get("physics") or {}
+        if not ph.get("activegran"):
+            raise CompareError(f"--table {path}: no --physics results in it")
+        print(f"\n{path}: I = {res.get('inertial_number')}, A = {ph.get('activity')}, "
+              f"N = {res.get('particles')}, strain {ph.get('strain')} (after {ph.get('transient')}), "
+              f"samples {ph['activegran']['samples']} / {ph['lammps']['samples']}\n")
+        print(markdown_table(ph["activegran"], ph["lammps"], (ph.get("activity") or 0) > 0))
 
 
 if __name__ == "__main__":
