@@ -77,6 +77,14 @@ def documentation_files():
         yield from sorted(p for p in (ROOT / folder).rglob("*") if p.suffix in TEXT_SUFFIXES)
 
 
+def inside(path: Path, target: str) -> bool:
+    """A relative link target of ``path`` that names an existing file of the repository."""
+    if "://" in target:
+        return False
+    resolved = (path.parent / target).resolve()
+    return resolved.is_relative_to(ROOT) and resolved.exists()
+
+
 def test_the_documentation_refers_to_nothing_outside_the_repository():
     bad = {
         "an external spec": re.compile(r"\bSPEC\b"),
@@ -87,6 +95,9 @@ def test_the_documentation_refers_to_nothing_outside_the_repository():
     found = []
     for path in documentation_files():
         for n, line in enumerate(path.read_text(errors="replace").splitlines(), 1):
+            # a markdown link into the repository may go up a folder (docs/ -> media/)
+            line = re.sub(r"\]\(([^)#\s]+)\)", lambda m: "]()" if inside(path, m[1]) else m[0],
+                          line)
             for what, pattern in bad.items():
                 if pattern.search(line):
                     found.append(f"{path.relative_to(ROOT)}:{n}: {what}: {line.strip()[:100]}")
@@ -96,10 +107,7 @@ def test_the_documentation_refers_to_nothing_outside_the_repository():
         if path.suffix != ".md":
             continue
         for target in re.findall(r"\]\(([^)#\s]+)", path.read_text()):
-            if "://" in target:
-                continue
-            resolved = (path.parent / target).resolve()
-            assert resolved.is_relative_to(ROOT) and resolved.exists(), (path.name, target)
+            assert "://" in target or inside(path, target), (path.name, target)
 
 
 def test_ci_runs_the_readme_test_command_with_the_slurm_test_on():
