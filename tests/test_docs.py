@@ -96,7 +96,7 @@ def test_the_documentation_refers_to_nothing_outside_the_repository():
     for path in documentation_files():
         for n, line in enumerate(path.read_text(errors="replace").splitlines(), 1):
             # a markdown link into the repository may go up a folder (docs/ -> media/)
-            line = re.sub(r"\]\(([^)#\s]+)\)", lambda m: "]()" if inside(path, m[1]) else m[0],
+            line = re.sub(r"\]\(([^)#\s]+)\)", lambda m, p=path: "]()" if inside(p, m[1]) else m[0],
                           line)
             for what, pattern in bad.items():
                 if pattern.search(line):
