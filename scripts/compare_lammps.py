@@ -980,6 +980,9 @@ def parser() -> argparse.ArgumentParser:
 def check_args(args, cfg):
     if cfg.engine.arch != "cpu":
         raise CompareError("the comparison runs activegran on the CPU (engine.arch = cpu)")
+    if cfg.system.body != "disk":
+        raise CompareError(f"system.body = {cfg.system.body}: the LAMMPS input is written for "
+                           "disks (set density/disc, nve/sphere disc); compare with disks")
     if args.physics and not 0 <= args.transient < args.strain:
         raise CompareError(f"--transient {args.transient} must lie in [0, --strain {args.strain})")
     if args.repeat < 1:
