@@ -160,7 +160,9 @@ def _md(est: dict) -> str:
     return format_pm(v, np.nan if e is None else e).replace(" \\pm ", " ± ")
 
 
-def _markdown(p: dict, figures) -> str:
+def _markdown(p: dict, figures, extra=()) -> str:
+    """report.md: the fits, the transition estimates, orientation, ``extra`` lines (sections
+    of other analyses), the figures."""
     lines = ["# activegran rheology report", "",
              (f"{p['n_points']} simulation points, {len(p['per_activity'])} activities. "
               "Fits and choices: docs/model.md section 7; errors are 1-sigma from the fit covariance."),
@@ -215,7 +217,7 @@ def _markdown(p: dict, figures) -> str:
             cells.append("n/a" if a is None or f is None else f"{a:.3g} / {f:.3g}")
         lines.append(f"| {e['activity']:.4g} | {q['inertial_number']:.3g} | " + " | ".join(cells)
                      + " |")
-    lines += ["", "## Figures", ""]
+    lines += [""] + list(extra) + ["## Figures", ""]
     for name, caption in figures:
         lines += [f"![{caption}]({name})", "", f"*{caption}*", ""]
     lines += [("All numbers: `fit_parameters.csv`, `fit_parameters.json` "

@@ -18,11 +18,13 @@ The pieces live beside this module, and their names are re-exported here:
 from __future__ import annotations
 
 import json
+from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
+from activegran.analysis import correlation
 from activegran.analysis.constant_volume import ConstantVolume, FluidityLimit
 from activegran.analysis.figures import (
     _plot_parameter,
@@ -90,11 +92,14 @@ def make_report(index, out_dir, *, rheology: RheologyFits | None = None,
                 newtonian: NewtonianRegime | None = None,
                 normal_stress: NormalStressDifference | None = None,
                 constant_volume: ConstantVolume | None = None,
-                fluidity_limit: FluidityLimit | None = None) -> Report:
+                fluidity_limit: FluidityLimit | None = None,
+                correlations: tuple[list, str | None] | None = None) -> Report:
     """Run the docs/model.md 7 analyses on ``index`` and write the report into ``out_dir``.
 
     ``index`` is anything :func:`load_index` accepts. The keyword arguments are
-    analysis objects configured through their ``__init__`` (defaults when None).
+    analysis objects configured through their ``__init__`` (defaults when None), and the
+    velocity correlations of the run files (:func:`correlation.sweep_correlations`; none
+    when None: an index alone does not reach its run files).
     """
     from matplotlib.figure import Figure
 
@@ -115,6 +120,9 @@ def make_report(index, out_dir, *, rheology: RheologyFits | None = None,
                                                        cv.fluidity_err)
 
     parameters = _parameters(table, rheo, rig, newt, qs, nsd, iso, cv, lim)
+    corr_rows, corr_warning = correlations or ([], None)
+    if corr_warning:
+        parameters["warnings"].append(corr_warning)
     has_hist = (HISTOGRAM_COLUMN in qs and qs[HISTOGRAM_COLUMN].ndim == 2
                 and qs[HISTOGRAM_COLUMN].shape[1] > 0 and np.isfinite(qs[HISTOGRAM_COLUMN]).any())
 
@@ -218,6 +226,12 @@ def make_report(index, out_dir, *, rheology: RheologyFits | None = None,
         "and the line of maximal fluidity.",
         lambda f: plot_phase_diagram_phi_gamma(f.add_subplot(), table, cv, lim))
 
+    if corr_rows:
+        add("velocity_correlation.png", (11, 4.5),
+            "Spatial correlation C(r) of the non-affine velocities at the smallest I (left) and "
+            "its first zero xi_0 against A per I (right; dotted: half the cell side, the bound).",
+            lambda f: correlation.plot(*f.subplots(1, 2), corr_rows))
+
     written = []
     for name, size, _, draw in figures:
         fig = Figure(figsize=size, layout="constrained")
@@ -234,15 +248,25 @@ def make_report(index, out_dir, *, rheology: RheologyFits | None = None,
     csv_path = out / "fit_parameters.csv"
     _write_csv(csv_path, parameters)
     md_path = out / "report.md"
-    md_path.write_text(_markdown(parameters, [(n, c) for n, _, c, _ in figures]))
-    return Report(out_dir=out, files=(csv_path, json_path, *written, md_path),
-                  parameters=parameters)
+    md_path.write_text(_markdown(parameters, [(n, c) for n, _, c, _ in figures],
+                                 correlation.markdown(corr_rows)))
+    written += [csv_path, json_path, md_path]
+    if corr_rows:
+        correlation.write_csv(out / "velocity_correlation.csv", corr_rows)
+        written.append(out / "velocity_correlation.csv")
+    return Report(out_dir=out, files=tuple(written), parameters=parameters)
 
 
 def analyze(index_path, out_dir, **analyses) -> Report:
     """CLI entry point: ``activegran analyze DIR -o REPORT_DIR``.
 
     ``index_path`` is the sweep directory (holding ``index.csv``) or the CSV itself;
-    ``analyses`` are passed on to :func:`make_report`.
+    ``analyses`` are passed on to :func:`make_report`. The run files the index names (column
+    ``file``, relative to the index's folder) give the velocity correlations.
     """
-    return make_report(load_index(index_path), out_dir, **analyses)
+    table = load_index(index_path)
+    if "correlations" not in analyses and not isinstance(index_path, Mapping):
+        path = Path(index_path)
+        analyses["correlations"] = correlation.sweep_correlations(
+            table, path.parent if path.is_file() else path)
+    return make_report(table, out_dir, **analyses)
