@@ -161,7 +161,7 @@ _SECTION_CLASSES = {f.name: f.default_factory for f in dataclasses.fields(Config
 # else (I, A, seed, onset, barostat, locostat, run length and output intervals) may differ.
 SHARED_SECTIONS = ("contact", "engine", "preparation")
 SHARED_KEYS = ("system.particles", "system.diameter_min", "system.diameter_max",
-               "system.density", "flow.pressure", "run.time_step_fraction")
+               "system.density", "system.body", "flow.pressure", "run.time_step_fraction")
 
 # Sizes the engine can hold, checked before anything is allocated:
 MAX_DISPERSITY = 10.0     # diameter_max / diameter_min: the cell list grows as its square

@@ -203,11 +203,16 @@ class Phases(ForcePhase):
         return ti.Vector([r[0] + n[0] * lx + n[1] * d, r[1] + n[1] * self.ly[b]])
 
     @ti.func
+    def _set_axis(self, b, i):
+        """e_i = (cos theta_i, sin theta_i)."""
+        th = self.theta[b, i]
+        self.axis[b, i] = ti.Vector([ti.cos(th), ti.sin(th)])
+
+    @ti.func
     def _set_axes(self):
-        """e_i = (cos theta_i, sin theta_i) of every grain (after theta was set from outside)."""
+        """The axes of every grain from their angles (after theta was set from outside)."""
         for b, i in ti.ndrange(self.B, self.N):
-            th = self.theta[b, i]
-            self.axis[b, i] = ti.Vector([ti.cos(th), ti.sin(th)])
+            self._set_axis(b, i)
 
     @ti.func
     def _each(self, phase: ti.template(), advance: ti.template()):

@@ -33,3 +33,15 @@ def test_time_step_follows_the_lightest_pair_of_the_body():
 def test_an_unknown_body_is_refused_in_one_line():
     with pytest.raises(config.ConfigError, match="system.body must be one of disk, sphere"):
         config.load(overrides={"system.body": "cube"})
+
+
+def test_disks_and_spheres_are_not_batched_together():
+    """One batch shares one time step (that of system 0): a sphere behind a disk would run at
+    t_c/18 of its own lightest pair. check_batch refuses the mix; a sweep groups them apart."""
+    from activegran.sweep.groups import _shared
+
+    disk = config.load(overrides={"system.body": "disk"})
+    sphere = config.load(overrides={"system.body": "sphere"})
+    with pytest.raises(ValueError, match="system.body"):
+        config.check_batch([disk, sphere])
+    assert _shared(disk) != _shared(sphere)

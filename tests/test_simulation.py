@@ -138,3 +138,25 @@ def test_cli_bench_prints_json_lines(capsys):
     # two concurrent single-threaded processes: the row is their sum
     assert len(rows[2]["per_worker"]) == 2 and rows[2]["threads"] == 1
     assert rows[2]["particle_steps_per_s"] == pytest.approx(sum(rows[2]["per_worker"]), rel=1e-6)
+
+
+def test_activity_switched_on_mid_run_pushes_along_the_present_axes():
+    """A passive system's angles turn with the spins but its axes are not turned (they are
+    not read); switching the activity on (the live demo's slider) sets them from the angles,
+    and the force then follows them. Red when set_flow leaves the axes of the shear onset."""
+    sim = Simulation(small(**{"flow.activity": 0.0, "flow.inertial_number": 0.1,
+                              "preparation.duration": 2.0}))
+    sim.prepare()
+    sim.start_shear()
+    e = sim.engine
+    e.advance(600)
+    theta = e.theta.to_numpy()[0]
+    stale = e.axis.to_numpy()[0]
+    now = np.stack([np.cos(theta), np.sin(theta)], axis=1)
+    assert np.abs(stale - now).max() > 1e-4        # the passive run turned the grains
+    sim.set_flow(0, activity=1.0)
+    np.testing.assert_allclose(e.axis.to_numpy()[0], now, rtol=0, atol=1e-14)
+    e.advance(1)
+    th = e.theta.to_numpy()[0]
+    np.testing.assert_allclose(e.axis.to_numpy()[0], np.stack([np.cos(th), np.sin(th)], 1),
+                               rtol=0, atol=1e-12)
