@@ -276,7 +276,9 @@ class Engine(Phases):
         fields = self.fields()
         missing = sorted(set(fields) - set(state))
         if missing:
-            raise ValueError(f"the checkpoint lacks engine field(s) {', '.join(missing)}")
+            raise ValueError(f"the checkpoint lacks engine field(s) {', '.join(missing)}: "
+                             "it was written by an earlier activegran, before they were "
+                             "added; resume it with that version, or rerun the run")
         from taichi.lang.matrix import MatrixField
 
         for k, f in fields.items():

@@ -144,3 +144,13 @@ def test_damaged_checkpoint_is_refused(tmp_path):
         Simulation.from_checkpoint(tmp_path / "other.ckpt")
     with pytest.raises(ValueError, match="no checkpoint"):
         Simulation.from_checkpoint(tmp_path / "missing.ckpt")
+
+
+def test_checkpoint_of_an_earlier_version_is_refused_with_the_fix(tmp_path):
+    """A checkpoint written before an engine field existed names the field and what to do."""
+    path = tmp_path / "old.ckpt"
+    Simulation(small(**{"preparation.duration": 1.0})).save_checkpoint(path)
+    with h5py.File(path, "a") as f:
+        del f["engine/axis"]
+    with pytest.raises(ValueError, match=r"lacks engine field\(s\) axis: .*earlier activegran"):
+        Simulation.from_checkpoint(path)
