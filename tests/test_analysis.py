@@ -61,6 +61,7 @@ def synthetic_index(rng, activities=np.linspace(0, 1, 11), inertial=np.geomspace
         "coordination": 3.5 - 0.8 * a, "sliding_fraction": 0.1 + 0.0 * a,
         "delta_z": delta_z + rng.normal(0, noise, n),
         "delta_sigma": C_SIGMA * np.clip(a - A_T, 0, None) + rng.normal(0, noise, n),
+        "delta_sigma_ck": 2 * C_SIGMA * np.clip(a - A_T, 0, None) + rng.normal(0, noise, n),
         "axis_ex_raw": 30 * a, "amp_ex": 0.1 * a, "amp_ex_floor": np.full(n, 0.05),
         "angle_ev_raw": 10 + 5 * a, "amp_ev": 0.2 * a, "amp_ev_floor": np.full(n, 0.05),
         "frac_dz2": 0.1 + 0.4 * a, "strain_averaged": np.full(n, 120.0),
@@ -69,7 +70,7 @@ def synthetic_index(rng, activities=np.linspace(0, 1, 11), inertial=np.geomspace
         table[angle] = np.where(table[amp] > table[amp + "_floor"], table[angle + "_raw"], np.nan)
         table[angle + "_err"] = np.where(np.isfinite(table[angle]), err, np.nan)
     for name in ("mu", "phi", "coordination", "sliding_fraction", "delta_z", "delta_sigma",
-                 "frac_dz2"):
+                 "delta_sigma_ck", "frac_dz2"):
         table[name + "_err"] = err.copy()
     if histograms:
         centres = np.linspace(-3, 3, 25)[:-1] + 0.125
@@ -409,6 +410,9 @@ def test_make_report_writes_every_file(tmp_path):
     assert abs(a_t["value"] - A_T) < 4 * a_t["error"] + 0.01
     assert params["isostaticity"]["A_iso"]["value"] == pytest.approx(0.37, abs=0.02)
     assert params["normal_stress_difference"]["c"]["value"] == pytest.approx(C_SIGMA, rel=0.1)
+    ck = params["normal_stress_difference_ck"]["c"]   # the contact + kinetic reading apart
+    assert ck["value"] == pytest.approx(2 * C_SIGMA, rel=0.1)
+    assert "delta_sigma_ck = c (A - A_t)" in md
     assert params["constant_volume"]["phi"] and params["per_activity"][0]["mu_of_i"]["mu_c"]
     with open(out / "fit_parameters.csv", newline="") as fh:
         rows = list(csv.DictReader(fh))

@@ -27,7 +27,14 @@ def _estimate(value, error, reason: str | None = None) -> dict:
             "reason": None if ok else (reason or "not determined")}
 
 
-def _parameters(table, rheo, rig, newt, qs, nsd, iso, cv, lim) -> dict:
+def _normal_stress(nsd) -> dict:
+    return {"c": _estimate(nsd.c, nsd.c_err, nsd.fit.reason), "fit": nsd.fit.as_dict(),
+            "free_fit": nsd.free_fit.as_dict()}
+
+
+def _parameters(table, rheo, rig, newt, qs, nsd, iso, cv, lim, nsd_ck) -> dict:
+    """Everything fitted, as one JSON-able dict; ``nsd_ck`` is the normal stress difference
+    fit of the contact + kinetic reading (``delta_sigma_ck``)."""
     warnings = []
     strain = column(table, "strain_averaged")
     short = int(np.sum(strain < MIN_STRAIN))
@@ -38,7 +45,8 @@ def _parameters(table, rheo, rig, newt, qs, nsd, iso, cv, lim) -> dict:
     if not all(c in table for c in ORIENTATION_COLUMNS):
         warnings.append("the index has no e-x axis / e-v angle columns (its points were run "
                         "before these statistics): rerun them for the orientation figure")
-    qs_names = ("delta_z", "delta_sigma", "coordination", "sliding_fraction", "frac_dz2")
+    qs_names = ("delta_z", "delta_sigma", "delta_sigma_ck", "coordination", "sliding_fraction",
+                "frac_dz2")
     per_activity = []
     fits = zip(rheo.activity, rheo.mu_fits, rheo.phi_fits, strict=True)
     for k, (a, mu_fit, phi_fit) in enumerate(fits):
@@ -49,7 +57,8 @@ def _parameters(table, rheo, rig, newt, qs, nsd, iso, cv, lim) -> dict:
             entry["newtonian"] = {"fixed_slope": fixed.as_dict(), "free_slope": free.as_dict()}
         entry["quasi_static"] = {
             "inertial_number": float(qs["inertial_number"][k]),
-            **{n: _estimate(qs[n][k], qs[n + "_err"][k]) for n in qs_names},
+            **{n: _estimate(column(qs, n)[k], column(qs, n + "_err")[k],
+                            "not in the index") for n in qs_names},
             **_orientation_estimates(qs, k),
         }
         per_activity.append(entry)
@@ -73,11 +82,8 @@ def _parameters(table, rheo, rig, newt, qs, nsd, iso, cv, lim) -> dict:
                       "i_max_over_i0": newt.i_max_over_i0,
                       "activities": [float(x) for x in newt.activity],
                       "i_cut": [json_number(x) for x in newt.i_cut]},
-        "normal_stress_difference": {
-            "c": _estimate(nsd.c, nsd.c_err, nsd.fit.reason),
-            "fit": nsd.fit.as_dict(),
-            "free_fit": nsd.free_fit.as_dict(),
-        },
+        "normal_stress_difference": _normal_stress(nsd),
+        "normal_stress_difference_ck": _normal_stress(nsd_ck),
         "isostaticity": {
             "A_iso": _estimate(iso.a_iso, iso.a_iso_err, iso.reason),
             "crossings": [_estimate(x, e) for x, e in iso.crossings],
@@ -137,7 +143,8 @@ def _csv_rows(parameters: dict):
             if isinstance(est, dict):
                 yield {"group": "quasi_static", "activity": a, "parameter": name, **est}
     simple = [("rigidity_transition", "A_t"), ("normal_stress_difference", "c"),
-              ("isostaticity", "A_iso"), ("constant_volume", "phi_t")]
+              ("normal_stress_difference_ck", "c"), ("isostaticity", "A_iso"),
+              ("constant_volume", "phi_t")]
     for group, name in simple:
         yield {"group": group, "parameter": name, **parameters[group][name]}
     for est in parameters["constant_volume"]["G_c"]:
@@ -190,6 +197,8 @@ def _markdown(p: dict, figures, extra=()) -> str:
     globals_ = [
         ("A_t (mu_c(A) -> 0)", p["rigidity_transition"]["A_t"]),
         ("c in delta_sigma = c (A - A_t)", p["normal_stress_difference"]["c"]),
+        ("c in delta_sigma_ck = c (A - A_t) (contact + kinetic)",
+         p["normal_stress_difference_ck"]["c"]),
         ("A where quasi-static delta_Z changes sign", p["isostaticity"]["A_iso"]),
         ("phi_t (G_c(phi) -> 0)", p["constant_volume"]["phi_t"]),
     ]

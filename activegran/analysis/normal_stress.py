@@ -21,8 +21,14 @@ class NormalStressDifference:
     cross-check, a free line through the same points gives its own zero ``A_t'``.
     """
 
-    def __init__(self, min_points: int = 1):
+    READINGS = {"contact": ("k", "C3", r"\Delta\sigma"),
+                "ck": ("C0", "C0", r"\Delta\sigma_{ck}")}   # marker colour, fit colour, symbol
+
+    def __init__(self, min_points: int = 1, reading: str = "contact"):
+        """``reading``: which stress the points are of, for the plot's labels (``contact``:
+        ``sigma_xx / P - 1``; ``ck``: contact + kinetic, ``(sigma_xx - sigma_yy) / P``)."""
         self.min_points = min_points
+        self.reading = reading
         self._x = self._y = self._e = np.zeros(0)
         self._all = (np.zeros(0), np.zeros(0), np.zeros(0))
         self._a_t = _NAN
@@ -81,14 +87,16 @@ class NormalStressDifference:
         if a.size == 0:
             note_on_axes(ax, "no data")
             return ax
-        ax.errorbar(a, y, yerr=error_bars(e), fmt="o", color="k", ms=4, capsize=2,
-                    label=r"quasi-static $\Delta\sigma$")
+        dots, line, name = self.READINGS[self.reading]
+        ax.errorbar(a, y, yerr=error_bars(e), fmt="o", color=dots, ms=4, capsize=2,
+                    label=rf"quasi-static ${name}$")
         if self._fit.ok:
             x = np.linspace(self._a_t, a.max(), 50)
-            ax.plot(x, self.c * (x - self._a_t), "-", color="C3",
+            ax.plot(x, self.c * (x - self._a_t), "-", color=line,
                     label=rf"$c(A-A_t)$, $c = {format_pm(self.c, self.c_err)}$")
-            ax.axvline(self._a_t, color="C3", ls="--", lw=0.8, label=r"$A_t$")
-        else:
+            if self.reading == "contact":
+                ax.axvline(self._a_t, color=line, ls="--", lw=0.8, label=r"$A_t$")
+        elif self.reading == "contact":
             note_on_axes(ax, f"c not fitted: {self._fit.reason}")
         ax.axhline(0, color="0.8", lw=0.8)
         ax.set_xlabel(r"activity $A$")

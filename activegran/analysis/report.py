@@ -52,7 +52,7 @@ from activegran.analysis.sweep_index import (
     REQUIRED_COLUMNS,
     load_index,
 )
-from activegran.analysis.tables import quasi_static
+from activegran.analysis.tables import column, quasi_static
 
 __all__ = [
     "CSV_FIELDS",
@@ -114,12 +114,15 @@ def make_report(index, out_dir, *, rheology: RheologyFits | None = None,
     qs = quasi_static(table)
     nsd = (normal_stress or NormalStressDifference()).compute(
         qs["activity"], qs["delta_sigma"], qs["delta_sigma_err"], rig.a_t, rig.a_t_err)
+    nsd_ck = NormalStressDifference(reading="ck").compute(
+        qs["activity"], column(qs, "delta_sigma_ck"), column(qs, "delta_sigma_ck_err"),
+        rig.a_t, rig.a_t_err)
     iso = IsostaticityCrossing().compute_from_index(table)
     cv = (constant_volume or ConstantVolume()).compute(table)
     lim = (fluidity_limit or FluidityLimit()).compute(cv.phi, cv.gamma, cv.fluidity,
                                                        cv.fluidity_err)
 
-    parameters = _parameters(table, rheo, rig, newt, qs, nsd, iso, cv, lim)
+    parameters = _parameters(table, rheo, rig, newt, qs, nsd, iso, cv, lim, nsd_ck)
     corr_rows, corr_warning = correlations or ([], None)
     if corr_warning:
         parameters["warnings"].append(corr_warning)
@@ -182,9 +185,16 @@ def make_report(index, out_dir, *, rheology: RheologyFits | None = None,
     add("phi_c_of_a.png", (10, 4),
         "phi(I) fit parameters phi_c(A) and b(A).",
         lambda f: params_vs_a(f, ("phi_c", "b"), (r"$\phi_c$", r"$b$")))
+    def normal_stress(fig):
+        ax = fig.add_subplot()
+        nsd.plot(ax)
+        if np.isfinite(column(qs, "delta_sigma_ck")).any():
+            nsd_ck.plot(ax)
+
     add("delta_sigma_of_a.png", (6, 4.5),
-        "Normal stress difference at the smallest I per A, with the fit c (A - A_t).",
-        lambda f: nsd.plot(f.add_subplot()))
+        "Normal stress difference at the smallest I per A, with the fit c (A - A_t): of the "
+        "contact stress (black), and of contact + kinetic stress (the ck reading, blue).",
+        normal_stress)
     add("delta_z_of_a.png", (6, 4.5),
         "Distance to isostaticity delta_Z per A extrapolated to I -> 0 (line in sqrt(I) through "
         "the 3 smallest I; grey: the smallest I), and where it changes sign.",
