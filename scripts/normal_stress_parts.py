@@ -28,11 +28,13 @@ PARTS = ("contact", "kinetic", "both")
 
 
 def parts(path: Path) -> dict:
+    from activegran import config as cfgmod
     from activegran import io, stats
 
-    config = tomllib.loads(io.read_config_text(path))
-    pressure = float(config.get("flow", {}).get("pressure", 1.0))
-    blocks = int(config.get("run", {}).get("error_blocks", 20))
+    config = tomllib.loads(io.read_config_text(path))   # raw: older files may lack new keys
+    default = cfgmod.load()
+    pressure = float(config.get("flow", {}).get("pressure", default.flow.pressure))
+    blocks = int(config.get("run", {}).get("error_blocks", default.run.error_blocks))
     series = io.read_observables(path)
     strain = series["strain"][1]
     keep = strain >= strain[-1] - float(io.read_summary(path)["strain_averaged"]) - 1e-9

@@ -28,8 +28,8 @@ READINGS = ("barostat.stress", "locostat.reading", "locostat.enabled", "contact.
             "flow.activity_onset")
 # (column, label): scalars compared with the defaults
 SCALARS = (("mu", "mu"), ("phi", "phi"), ("delta_z", "delta_Z"), ("delta_sigma", "delta_sigma"),
-           ("mu_cka", "mu_cka"), ("delta_sigma_cka", "delta_sigma_cka"),
-           ("pressure_cka", "p_cka/P"))
+           ("delta_sigma_ck", "delta_sigma_ck"), ("mu_cka", "mu_cka"),
+           ("delta_sigma_cka", "delta_sigma_cka"), ("pressure_cka", "p_cka/P"))
 ANGLES = (("axis_ex", "amp_ex", "axis e-x"), ("angle_ev", "amp_ev", "angle e-v"))
 DEFAULTS = "defaults"
 

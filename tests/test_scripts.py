@@ -1,0 +1,113 @@
+"""The study scripts (scripts/*.py) on small sweep directories built from the tiny run file:
+what each reads from the run files, and what it writes."""
+
+from __future__ import annotations
+
+import importlib.util
+import shutil
+from pathlib import Path
+
+import h5py
+import numpy as np
+import pytest
+
+from activegran import io, stats
+from tests.test_analysis import write_csv
+
+SCRIPTS = Path(__file__).parents[1] / "scripts"
+
+
+def script(name):
+    spec = importlib.util.spec_from_file_location(name, SCRIPTS / f"{name}.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def sweep_dir(tmp_path, tiny_run_file, files, **columns):
+    """DIR/index.csv naming ``files`` (copies of the tiny run, with ``{name: edit(config)}``)."""
+    folder = tmp_path / "sweep"
+    (folder / "points").mkdir(parents=True)
+    for name, edit in files.items():
+        path = folder / "points" / name
+        shutil.copyfile(tiny_run_file, path)
+        if edit is not None:
+            with h5py.File(path, "a") as f:
+                text = edit(io.as_str(f["parameters/config"][()]))
+                del f["parameters/config"]
+                f["parameters/config"] = text
+    n = len(next(iter(columns.values())))
+    write_csv({**{k: np.asarray(v) for k, v in columns.items()},
+               "file": np.array([f"points/{name}" for name in files] * (n // len(files)))},
+              folder / "index.csv")
+    return folder
+
+
+def test_normal_stress_parts_splits_the_run_files_series(tiny_run_file, tmp_path, capsys):
+    """contact + kinetic = both, each the block mean of the file's own steady-state samples."""
+    folder = sweep_dir(tmp_path, tiny_run_file, {"a.h5": None},
+                       inertial_number=[0.1], activity=[0.5])
+    mod = script("normal_stress_parts")
+    got = mod.parts(folder / "points" / "a.h5")
+    series = io.read_observables(tiny_run_file)
+    keep = series["strain"][1] >= series["strain"][1][-1] - io.read_summary(
+        tiny_run_file)["strain_averaged"] - 1e-9
+    kin = (series["kinetic_xx"][1] - series["kinetic_yy"][1])[keep]
+    assert got["kinetic"][0] == pytest.approx(kin.mean(), rel=1e-12)
+    assert got["both"][0] == pytest.approx(got["contact"][0] + got["kinetic"][0], rel=1e-12)
+    assert got["kinetic"][1] == pytest.approx(stats.block_average(kin, 10)[1], rel=1e-12)
+    assert mod.main([str(folder), "-o", str(tmp_path / "t.md")]) == 0
+    assert "| 0.1 | 0.5 |" in capsys.readouterr().out and (tmp_path / "t.md").is_file()
+    assert mod.main([str(tmp_path / "nowhere")]) == 1
+
+
+def test_size_study_reads_n_from_the_run_files_and_finds_a_t(tiny_run_file, tmp_path, capsys):
+    """mu(A) falling on a line to zero at A = 0.55 gives A_t = 0.55, per N read from the run
+    file's config (40 grains here); points at another I are left out."""
+    a = np.array([0.0, 0.2, 0.4, 0.5, 0.6, 0.7, 0.8])
+    mu = np.where(a <= 0.2, 0.25, np.clip(0.25 * (0.55 - a) / 0.35, 0.0, None))
+    i = np.full(a.size, 0.003)
+    i[-1] = 0.01
+    folder = sweep_dir(tmp_path, tiny_run_file, {"a.h5": None}, inertial_number=i,
+                       activity=a, mu=mu, mu_err=np.full(a.size, 0.005),
+                       delta_z=np.zeros(a.size), delta_z_err=np.full(a.size, 0.01),
+                       strain_averaged=np.full(a.size, 10.0))
+    mod = script("size_study")
+    rows = mod.read(folder)
+    assert {r["particles"] for r in rows} == {40} and len(rows) == a.size - 1
+    rt, _ = mod.transition(rows)[40]
+    assert rt.a_t == pytest.approx(0.55, abs=1e-6)
+    assert mod.main([str(folder), "-o", str(tmp_path / "out")]) == 0
+    assert "| 40 |" in capsys.readouterr().out
+    assert {p.name for p in (tmp_path / "out").iterdir()} == {"table.md", "a_t_vs_n.png",
+                                                              "points.csv"}
+
+
+def test_readings_table_names_each_points_setting_and_its_z(tiny_run_file, tmp_path, capsys):
+    """The setting a point changes is read from its run file's config; z is the difference
+    from the defaults' row in combined errors."""
+    from activegran import config
+
+    def defaults(text):   # the tiny run's one setting of READINGS that is not the default's
+        step = config.load().run.time_step_fraction
+        return text.replace("time_step_fraction = 0.02", f"time_step_fraction = {step}")
+
+    def total(text):
+        return defaults(text).replace('stress = "contact"', 'stress = "total"')
+
+    mod = script("readings_table")
+    columns = {"activity": [0.8, 0.8], "inertial_number": [0.003, 0.003],
+               "strain_averaged": [10.0, 10.0]}
+    for k, _ in mod.SCALARS:
+        columns[k], columns[k + "_err"] = [0.10, 0.16], [0.02, 0.02]
+    for k, amp, _ in mod.ANGLES:
+        columns.update({k: [np.nan, 5.0], k + "_err": [np.nan, 1.0], amp: [0.1, 0.3],
+                        amp + "_floor": [0.2, 0.2]})
+    folder = sweep_dir(tmp_path, tiny_run_file, {"d.h5": defaults, "t.h5": total}, **columns)
+    assert mod.main([str(folder), "-o", str(tmp_path / "out")]) == 0
+    out = capsys.readouterr().out
+    assert "| 0.8 | defaults |" in out
+    total_row = next(line for line in out.splitlines() if "barostat.stress = total" in line)
+    assert total_row.count("(+2.1)") == len(mod.SCALARS)     # 0.06 / (0.02 sqrt 2)
+    assert "undetermined" in out and "5.0 ± 1.0" in total_row
+    assert (tmp_path / "out" / "table.md").is_file()
