@@ -177,13 +177,6 @@ class Engine(Phases):
         self._phase_totals()
 
     @ti.kernel
-    def set_axes(self, b: ti.i32):
-        """The body axes of system b from its angles: a passive system's axes are not turned
-        (its angles are), so they must be set when its activity is switched on."""
-        for i in range(self.N):
-            self._set_axis(b, i)
-
-    @ti.kernel
     def compute_totals(self):
         self._phase_totals()
 

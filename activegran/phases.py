@@ -185,9 +185,19 @@ class Phases(ForcePhase):
 
     def set_system(self, b: int, **kw):
         """Per-system numbers: shear_rate, force_target, ramp_strain, baro_coef,
-        baro_total, loco_time, mode, running."""
+        baro_total, loco_time, mode, running. A passive system's axes are not turned (its
+        angles are): switching its activity on sets them from the angles."""
+        switched_on = kw.get("force_target", 0.0) != 0.0 and self.force_target[b] == 0.0
         for key, value in kw.items():
             getattr(self, key)[b] = value
+        if switched_on:
+            self.set_axes(b)
+
+    @ti.kernel
+    def set_axes(self, b: ti.i32):
+        """The body axes of system b from its angles."""
+        for i in range(self.N):
+            self._set_axis(b, i)
 
     def instant(self):
         """The instantaneous observables of the last step, (B, len(INSTANT)) numpy."""

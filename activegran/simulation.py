@@ -172,13 +172,10 @@ class Simulation:
             changes["flow.activity"] = float(activity)
         cfg = cfg.replace(**changes)
         self.configs[system] = cfg
-        was_passive = self.derived[system].active_force == 0.0
         d = units.derive(cfg)
         self.derived[system] = d
         self.engine.set_system(system, shear_rate=d.shear_rate, force_target=d.active_force,
                                baro_coef=_barostat_coefficient(cfg, d))
-        if was_passive and d.active_force != 0.0:
-            self.engine.set_axes(system)   # not turned while passive: set from the angles
 
     # ------------------------------------------------------------------ running
     def _make_tracks(self, strain):
