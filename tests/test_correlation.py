@@ -91,24 +91,3 @@ def test_run_file_and_report(tiny_run_file, tmp_path):
     assert {"velocity_correlation.png", "velocity_correlation.csv"} <= names
     assert "## Velocity correlation lengths" in (tmp_path / "report" / "report.md").read_text()
 
-
-def test_correlation_size_script(tiny_run_file, tmp_path, capsys):
-    """scripts/correlation_size.py on a directory: one row per run file, the files written,
-    a file it cannot read skipped with its name."""
-    import importlib.util
-    from pathlib import Path
-
-    spec = importlib.util.spec_from_file_location(
-        "correlation_size", Path(__file__).parents[1] / "scripts" / "correlation_size.py")
-    script = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(script)
-    runs = tmp_path / "runs"
-    runs.mkdir()
-    (runs / "a.h5").symlink_to(tiny_run_file)
-    (runs / "broken.h5").write_bytes(b"not hdf5")
-    assert script.main([str(runs), "-o", str(tmp_path / "out")]) == 0
-    out, err = capsys.readouterr()
-    assert "broken.h5" in err and out.count("| 40 | 0.1 | 0.5 |") == 1
-    assert {p.name for p in (tmp_path / "out").iterdir()} == {"table.md", "points.csv",
-                                                              "xi_vs_cell.png"}
-    assert script.WAVE_RATIO == pytest.approx(jn_zeros(0, 1)[0] / np.pi)

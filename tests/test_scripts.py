@@ -10,6 +10,7 @@ from pathlib import Path
 import h5py
 import numpy as np
 import pytest
+from scipy.special import jn_zeros
 
 from activegran import io, stats
 from tests.test_analysis import write_csv
@@ -111,3 +112,19 @@ def test_readings_table_names_each_points_setting_and_its_z(tiny_run_file, tmp_p
     assert total_row.count("(+2.1)") == len(mod.SCALARS)     # 0.06 / (0.02 sqrt 2)
     assert "undetermined" in out and "5.0 ± 1.0" in total_row
     assert (tmp_path / "out" / "table.md").is_file()
+
+
+def test_correlation_size_script(tiny_run_file, tmp_path, capsys):
+    """scripts/correlation_size.py on a directory: one row per run file, the files written,
+    a file it cannot read skipped with its name."""
+    mod = script("correlation_size")
+    runs = tmp_path / "runs"
+    runs.mkdir()
+    (runs / "a.h5").symlink_to(tiny_run_file)
+    (runs / "broken.h5").write_bytes(b"not hdf5")
+    assert mod.main([str(runs), "-o", str(tmp_path / "out")]) == 0
+    out, err = capsys.readouterr()
+    assert "broken.h5" in err and out.count("| 40 | 0.1 | 0.5 |") == 1
+    assert {p.name for p in (tmp_path / "out").iterdir()} == {"table.md", "points.csv",
+                                                              "xi_vs_cell.png"}
+    assert mod.WAVE_RATIO == pytest.approx(jn_zeros(0, 1)[0] / np.pi)
