@@ -336,6 +336,13 @@ def read_summary(path) -> dict:
         return {k: as_str(f["summary"][k][()]) for k in f["summary"]}
 
 
+def steady_start(path) -> float:
+    """The strain a finished run's summary averages from (its ``run.transient_strain``): the
+    last sample's strain less the summary's ``strain_averaged``."""
+    last = float(read_observables(path)["strain"][1][-1])
+    return last - float(read_summary(path)["strain_averaged"])
+
+
 def read_observables(path) -> dict:
     """{name: (time, value)} for every observable series."""
     with open_run(path) as f:

@@ -2,8 +2,8 @@
 
     python scripts/normal_stress_parts.py runs/quick -o media/quick_report/normal_stress_parts.md
 
-For every point of ``DIR/index.csv``, over the samples of its steady state (strain >= final
-strain - ``strain_averaged``), in units of the imposed pressure P and with block errors
+For every point of ``DIR/index.csv``, over the samples of its steady state
+(``activegran.io.steady_start``), in units of the imposed pressure P and with block errors
 (``run.error_blocks`` blocks, as the run's own summary):
 
 * contact: ``(sigma_xx - sigma_yy) / P``, what the barostat and ``delta_sigma`` see;
@@ -37,7 +37,7 @@ def parts(path: Path) -> dict:
     blocks = int(config.get("run", {}).get("error_blocks", default.run.error_blocks))
     series = io.read_observables(path)
     strain = series["strain"][1]
-    keep = strain >= strain[-1] - float(io.read_summary(path)["strain_averaged"]) - 1e-9
+    keep = strain >= io.steady_start(path) - 1e-9
 
     def diff(a, b):
         return (series[a][1] - series[b][1])[keep] / pressure

@@ -109,14 +109,14 @@ class RunCorrelation:
 
 def run_correlation(path, bin_width: float = BIN_WIDTH) -> RunCorrelation:
     """The velocity correlation of a finished run file over its steady-state frames (those
-    saved after the transient, strain >= final strain - summary ``strain_averaged``)."""
+    saved after the transient, :func:`activegran.io.steady_start`)."""
     summary = io.read_summary(path)
     with io.open_run(path) as f:
         mass = f["particles/grains/mass"][:]
     frames = [io.read_frame(path, k) for k in range(io.frame_count(path))]
     if not frames:
         raise ValueError(f"{path} holds no frames: nothing to correlate")
-    start = frames[-1].strain - float(summary["strain_averaged"]) - 1e-6
+    start = io.steady_start(path) - 1e-6   # a frame's strain is gamma_dot t: rounding
     kept, seen = [], set()
     for fr in frames:   # the final state is saved as a frame of its own, at times a repeat
         if fr.strain >= start and fr.step not in seen:
