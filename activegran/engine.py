@@ -1,11 +1,13 @@
 """The numerical core: B independent sheared systems advanced in the same launches.
 
 Fields all carry a leading system axis ``b``.  :meth:`Engine.advance` makes
-velocity-Verlet steps of every running system, each step in this order; with
-``parallel = "grains"`` each numbered phase is one top-level loop of a one-step
-kernel (the per-grain ones parallel over the grains of every system), with
-``"systems"`` one parallel loop hands each thread whole systems, which it takes
-through the phases for many steps in one launch (same numbers, bit for bit):
+velocity-Verlet steps of every running system, each step in this order, in one of two ways
+(same numbers, bit for bit): with ``parallel = "systems"`` one parallel loop hands each thread
+whole systems, which it takes through the phases for many steps in one launch; with
+``"grains"`` the threads take every phase together, each its share of the grains of every
+system, on the CPU in one launch of many steps with a gate between phases
+(:meth:`Engine._advance_together`), on CUDA one launch a step, each numbered phase one
+top-level loop:
 
 1. per system (:meth:`Engine._box`, rules in :mod:`activegran.control`): locostat
    correction from the last step's centre-of-mass velocity; barostat box rate from the
@@ -38,18 +40,14 @@ import taichi as ti
 from . import backend
 from .config import PARALLEL
 from .contact import elastic_energy_half, law_from
+from .gates import SYNC_ARRIVED, SYNC_RELEASED, gate_tasks
 from .neighbours import FLAG_CELL_OVERFLOW, FLAG_NEIGHBOUR_OVERFLOW  # noqa: F401 (API)
 from .observables import INSTANT  # noqa: F401 (API)
 from .phases import MODE_COMPRESS, MODE_SHEAR, NQ, NRAW, Phases, Q, R, loop_chunk  # noqa: F401
 
-# Engine.advance in "systems" mode: at most this many steps, and grain-steps a thread, a launch
+# Engine.advance: at most this many steps, and grain-steps a thread, a launch
 STEPS_PER_LAUNCH = 256
 GRAINS_PER_LAUNCH = 2_000_000
-# grains one thread steps in the time the thread hand-offs of one "grains" step cost
-# (measured on a 2-core VM with B = 1: one thread in "systems" mode and two in "grains" mode
-# are equally fast between N = 3e4 and 1e5 (1.31e7 / 1.25e7 particle-steps/s at 3e4, 1.10e7 /
-# 1.29e7 at 1e5), so the crossover N = 2 HANDOFF_GRAINS is put at 4e4; docs/performance.md)
-HANDOFF_GRAINS = 20000
 
 
 @dataclass(frozen=True)
@@ -84,11 +82,11 @@ class EngineParameters:
 def choose_parallel(parallel: str, systems: int, particles: int, arch=None, threads=None) -> str:
     """How the threads share the work (see :meth:`Engine.advance`).
 
-    ``"auto"``: ``"grains"`` on CUDA; on the CPU whichever keeps more threads busy by a
-    simple model: in ``"systems"`` mode the B systems are dealt out in ceil(B / T) rounds to
-    the T threads; in ``"grains"`` mode each thread steps B N / T grains per step but also
-    waits, at each of four parallel loops, for the others to be woken, worth about
-    :data:`HANDOFF_GRAINS` grains a step in all.
+    ``"auto"``: ``"grains"`` on CUDA.  On the CPU ``"systems"`` when there are at least as
+    many systems as threads (each thread steps whole systems, no gates); with fewer systems,
+    ``"grains"`` where it keeps more threads busy than the systems would (its tasks,
+    :func:`~activegran.gates.gate_tasks`, each take at least ``GATE_SHARE`` grains), else
+    ``"systems"``.
     """
     if parallel not in PARALLEL:
         raise ValueError(f"engine.parallel = {parallel!r}: choose one of {', '.join(PARALLEL)}")
@@ -97,10 +95,9 @@ def choose_parallel(parallel: str, systems: int, particles: int, arch=None, thre
     if (arch or backend.current_arch()) != "cpu":
         return "grains"
     threads = threads or backend.cpu_threads()
-    busy_systems = systems / -(-systems // threads)
-    share = systems * particles / threads
-    busy_grains = threads * share / (share + HANDOFF_GRAINS)
-    return "systems" if busy_systems >= busy_grains else "grains"
+    if systems >= threads:
+        return "systems"
+    return "grains" if gate_tasks(systems, particles, threads) > systems else "systems"
 
 
 @ti.data_oriented
@@ -120,22 +117,27 @@ class Engine(Phases):
         ``parallel == "systems"``: launches of up to :data:`STEPS_PER_LAUNCH` steps, whose
         one parallel loop hands each thread whole systems to step on their own (phases 1-7 of
         one system, serially, for every step): no thread hand-off between phases and one
-        launch for many steps.  ``"grains"``: one launch per step, each phase a loop over
-        every grain of every system.  Both give the same numbers bit for bit.
+        launch for many steps.  ``"grains"``: on the CPU launches of as many steps, the
+        threads taking each phase together (:meth:`_advance_together`); on CUDA one launch a
+        step, each phase a loop over every grain of every system.  All give the same numbers
+        bit for bit.
         """
         steps = int(steps)
-        if self.parallel == "systems":
-            # launches of at most ~0.3 s (one thread steps ~7e6 grains/s): a launch cannot
-            # be interrupted, and Ctrl-C waits for it
-            per_thread = -(-self.B // max(1, self.threads)) * self.N
-            most = max(1, min(STEPS_PER_LAUNCH, GRAINS_PER_LAUNCH // per_thread))
-            while steps > 0:
-                n = min(steps, most)
-                self._advance_systems(n)
-                steps -= n
-        else:
+        if self.parallel == "grains" and self.threads == 0:   # CUDA: a launch a step
             for _ in range(steps):
                 self._step_grains()
+            return
+        if self.parallel == "systems":
+            per_thread, launch = -(-self.B // max(1, self.threads)) * self.N, self._advance_systems
+        else:
+            per_thread, launch = self.share_grains, self._advance_together
+        # launches of at most ~0.3 s (one thread steps ~7e6 grains/s): a launch cannot be
+        # interrupted, and Ctrl-C waits for it
+        most = max(1, min(STEPS_PER_LAUNCH, GRAINS_PER_LAUNCH // per_thread))
+        while steps > 0:
+            n = min(steps, most)
+            launch(n)
+            steps -= n
 
     def step(self):
         """One velocity-Verlet step of every running system (phases 1-7)."""
@@ -156,6 +158,33 @@ class Engine(Phases):
                 for blk in range(self.NB):
                     self._forces(b, blk, True)
                 self._totals(b)
+
+    @ti.kernel
+    def _advance_together(self, steps: ti.i32):
+        """``steps`` steps of every system in one launch on the CPU, the threads together on
+        every phase: one task a thread, each taking its share of the grains of a per-grain
+        phase, and a gate between phases (:meth:`~activegran.gates.Gates._gate`), where the last task to
+        arrive runs the per-system phases.  Three gates a step (four in a rebuild), and no
+        return to Taichi's thread pool between phases (its hand-offs cost a step of one launch
+        a step about as much as 20000 grain-steps).  The phases' order is that of
+        :meth:`_advance_systems`: box, [drift, decide, bin, forces, totals, box] per step, the
+        totals and box of consecutive steps run together."""
+        self.sync[SYNC_ARRIVED] = 0
+        self.sync[SYNC_RELEASED] = 0
+        self._phase_box()
+        ti.loop_config(block_dim=1)
+        for t in range(self.tasks):
+            passed = 0
+            for s in range(steps):
+                self._share("drift", True, t)
+                passed = self._gate(passed, "decide")
+                if self._any_rebuild():   # the same answer on every task
+                    self._share("bin", False, t)
+                    passed = self._gate(passed, "")
+                self._share("forces", True, t)
+                if s < steps - 1:
+                    passed = self._gate(passed, "box")
+        self._phase_totals()
 
     @ti.kernel
     def _step_grains(self):
@@ -256,7 +285,7 @@ class Engine(Phases):
         older checkpoints restore)."""
         from taichi.lang.field import Field
 
-        own = {k: v for k, v in vars(self).items() if isinstance(v, Field)}
+        own = {k: v for k, v in vars(self).items() if isinstance(v, Field) and k != "sync"}
         return {**own, **self.neighbours.fields()}
 
     def snapshot(self) -> dict:

@@ -15,6 +15,7 @@ from . import backend
 from .contact import LAW_CONSTANTS, law_values
 from .control import active_amplitude, box_scale, relaxed_share
 from .forces import ForcePhase
+from .gates import Gates
 from .neighbours import NeighbourList
 from .observables import INSTANT
 
@@ -66,7 +67,7 @@ def loop_chunk(iterations: int, threads: int, grains: int = 1) -> int:
 
 
 @ti.data_oriented
-class Phases(ForcePhase):
+class Phases(ForcePhase, Gates):
     """The state of ``systems`` x ``particles`` grains and the phases of a step on it
     (:class:`activegran.engine.Engine` adds the kernels that run them)."""
 
@@ -86,6 +87,7 @@ class Phases(ForcePhase):
         self.threads = backend.cpu_threads() if backend.current_arch() == "cpu" else 0
         self.chunk_grains = loop_chunk(B * N, self.threads)
         self.chunk_blocks = loop_chunk(B * self.NB, self.threads, self.BS)
+        self.setup_gates(B, N)
         self.dt = float(params.time_step)
         self.pressure = float(params.pressure)
         # contact constants and time step live in fields: changing them needs no recompile

@@ -14,7 +14,7 @@ import sys, numpy as np
 from activegran import config
 from activegran.simulation import Simulation
 for mode in sys.argv[2:]:   # the modes of one thread count share a process (one Taichi start)
-    cfg = config.load(overrides={"system.particles": 64, "preparation.duration": 2.0,
+    cfg = config.load(overrides={"system.particles": 400, "preparation.duration": 2.0,
                                  "run.strain": 0.2, "run.transient_strain": 0.05,
                                  "flow.activity": 0.5, "engine.parallel": mode})
     sim = Simulation([cfg, cfg.replace(system__seed=2),
@@ -23,6 +23,7 @@ for mode in sys.argv[2:]:   # the modes of one thread count share a process (one
     sim.run()
     e = sim.engine
     assert e.parallel == mode
+    assert mode == "systems" or e.tasks == e.threads   # the grains of every thread's task gated
     np.savez(f"{sys.argv[1]}{mode}.npz", x=e.x.to_numpy(), u=e.u.to_numpy(), w=e.omega.to_numpy(),
              xi=e.neighbours.xi.to_numpy(), inst=e.inst.to_numpy())
 """
@@ -35,13 +36,16 @@ KEYS = ("x", "u", "w", "xi", "inst")
 def trajectories(tmp_path) -> dict:
     """{(threads, mode): arrays} of the script's batch after preparation and shear."""
     out = {}
-    for threads, modes in ((1, ("systems",)), (2, ("systems", "grains"))):
-        stem = tmp_path / f"t{threads}"
-        env = dict(os.environ, ACTIVEGRAN_THREADS=str(threads))
+    # the last: the second task of each "grains" phase held back (ACTIVEGRAN_STAGGER), so that
+    # a phase begun before the one before has ended everywhere (a missing gate) changes bits
+    for threads, modes, stagger in ((1, ("systems",), 0), (2, ("systems", "grains"), 0),
+                                    (2, ("grains",), 20000)):
+        stem = tmp_path / f"t{threads}s{stagger}"
+        env = dict(os.environ, ACTIVEGRAN_THREADS=str(threads), ACTIVEGRAN_STAGGER=str(stagger))
         subprocess.run([sys.executable, "-c", SCRIPT, str(stem), *modes], check=True, env=env,
                        capture_output=True, timeout=600)
         for mode in modes:
-            out[threads, mode] = np.load(f"{stem}{mode}.npz")
+            out[threads, mode, stagger] = np.load(f"{stem}{mode}.npz")
     return out
 
 
@@ -62,7 +66,7 @@ if __name__ == "__main__":   # rewrite the reference (the physics changed on pur
     import tempfile
 
     with tempfile.TemporaryDirectory() as tmp:
-        arrays = trajectories(Path(tmp))[1, "systems"]
+        arrays = trajectories(Path(tmp))[1, "systems", 0]
         REFERENCE.parent.mkdir(exist_ok=True)
         np.savez_compressed(REFERENCE, **{k: arrays[k] for k in KEYS})
     print(f"wrote {REFERENCE}")
@@ -73,11 +77,21 @@ def test_auto_parallel_mode_follows_the_cost_model():
 
     cpu = dict(arch="cpu", threads=2)
     assert choose_parallel("auto", 8, 1000, **cpu) == "systems"      # a batch: whole systems
-    assert choose_parallel("auto", 3, 1000, **cpu) == "systems"      # 2 rounds of 2 beat grains
-    assert choose_parallel("auto", 1, 1000, **cpu) == "systems"      # one thread beats the hand-off
+    assert choose_parallel("auto", 3, 1000, **cpu) == "systems"      # every thread a system
+    assert choose_parallel("auto", 1, 1000, **cpu) == "grains"       # two tasks of 500 grains
+    assert choose_parallel("auto", 1, 300, **cpu) == "systems"       # 150 a task: gates cost more
     assert choose_parallel("auto", 1, 100_000, **cpu) == "grains"    # big system: both threads
     assert choose_parallel("auto", 1, 100_000, arch="cpu", threads=1) == "systems"
+    assert choose_parallel("auto", 3, 1000, arch="cpu", threads=16) == "grains"  # 7 tasks > 3
     assert choose_parallel("auto", 128, 1000, arch="cuda") == "grains"
     assert choose_parallel("grains", 8, 1000, **cpu) == "grains"     # asked for: as asked
     with pytest.raises(ValueError, match="engine.parallel"):
         choose_parallel("threads", 8, 1000, **cpu)
+
+
+def test_a_grains_launch_gives_each_task_enough_grains():
+    from activegran.gates import GATE_SHARE, gate_tasks
+
+    assert gate_tasks(1, 1000, 16) == 1000 // GATE_SHARE   # not 16 tasks of 62 grains
+    assert gate_tasks(1, 100_000, 16) == 16
+    assert gate_tasks(1, 100, 2) == 1                      # never none

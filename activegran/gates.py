@@ -1,0 +1,102 @@
+"""The gates of a "grains" launch on the CPU (:meth:`activegran.engine.Engine._advance_together`):
+the threads take every phase of a step together, one task a thread, each its even share of the
+grains of every system, and wait for each other at a gate between phases, where the last to
+arrive runs the per-system phases.  Many steps go in one launch, with no return to Taichi's
+thread pool between phases (whose wake-ups cost a step of one launch a step about as much as
+20000 grain-steps on a 2-core machine).
+
+The gates spin: each task needs a core of its own.  On a machine whose cores are all busy
+with other work, a task that loses its core holds the others at the next gate for a time
+slice; there ``engine.parallel = "systems"`` (or fewer threads) is the better choice.
+"""
+
+import os
+
+import taichi as ti
+
+# the gate counters' slots in Gates.sync (Engine._advance_together): arrivals and releases,
+# each in a cache line of its own
+SYNC_SPARE, SYNC_ARRIVED, SYNC_RELEASED, SYNC_SLOTS = 0, 16, 32, 48
+
+# the fewest grains a task of a "grains" launch on the CPU takes (Engine._advance_together):
+# below it the gates cost more than a thread gains (measured on 2 threads, B = 1, against one
+# thread stepping the system alone: N = 300, 150 grains a task, 0.7x; N = 500, 1.1x; N = 1000,
+# 1.3x in the bench state and 1.6-1.8x in a quasi-static one; docs/performance.md)
+GATE_SHARE = 400
+
+
+def gate_tasks(systems: int, particles: int, threads: int) -> int:
+    """The tasks (threads) of a "grains" launch on the CPU: all ``threads``, as long as each
+    takes at least :data:`GATE_SHARE` grains."""
+    return max(1, min(int(threads), systems * particles // GATE_SHARE))
+
+
+class Gates:
+    """The tasks, shares and gates of a "grains" launch (a mixin of
+    :class:`activegran.phases.Phases`: it reads the engine's B, N, NB, threads and phases)."""
+
+    def setup_gates(self, B, N):
+        # one task a thread (at least GATE_SHARE grains each), each an even share of every
+        # per-grain phase
+        self.tasks = gate_tasks(B, N, self.threads)
+        self.share_grains = -(-B * N // self.tasks)
+        self.share_blocks = -(-B * self.NB // self.tasks)
+        # for the tests of the gates: task t spins t * stagger times before each share, so that
+        # a missing gate shows as a task reading what another has not written yet
+        self.stagger = int(os.environ.get("ACTIVEGRAN_STAGGER", "0"))
+        # the gate counts (not state: reset by each launch)
+        self.sync = ti.field(ti.i32, shape=SYNC_SLOTS)
+
+    @ti.func
+    def _share(self, phase: ti.template(), advance: ti.template(), t):
+        """Task t's even share of a per-grain phase over every system (blocks of grains:
+        "forces"), in a launch of :meth:`Engine._advance_together`."""
+        items = self.B * self.N
+        share = self.share_grains
+        if ti.static(phase == "forces"):
+            items = self.B * self.NB
+            share = self.share_blocks
+        if ti.static(self.stagger > 0):
+            for _ in range(t * self.stagger):
+                ti.atomic_add(self.sync[SYNC_SPARE], 0)
+        lo = ti.min(t * share, items)
+        for k in range(lo, ti.min(lo + share, items)):
+            self._one(phase, advance, k)
+
+    @ti.func
+    def _gate(self, passed, serial: ti.template()):
+        """Wait until every task of the launch has arrived here; the last to arrive first runs
+        the per-system phase ``serial`` ("box": the totals of this step, then the box of the
+        next; "decide"; "": none) on every system, then lets them all go.  ``passed``: the
+        gates this task has passed in the launch (the same for every task), returned plus
+        one.  Each task runs on a thread of its own (one task a thread, and Taichi's pool hands
+        a thread a new task only when its task has ended, which none does before the last
+        gate), so the spin cannot wait for a task that has not started.  The atomics are
+        sequentially consistent: what a task wrote before arriving, and the serial phase, are
+        seen by every task after leaving.  Arrivals and releases are counted in two cache
+        lines, the waiting tasks reading only the second."""
+        if ti.atomic_add(self.sync[SYNC_ARRIVED], 1) == (passed + 1) * self.tasks - 1:
+            if ti.static(serial == "box"):
+                for b in range(self.B):
+                    self._totals(b)
+                # the box reads the totals back from memory, as in the other modes (an atomic
+                # between them: kernels are compiled with fast math, and an expression of the
+                # totals and the box fused in registers would round differently)
+                ti.atomic_or(self.sync[SYNC_RELEASED], 0)
+                for b in range(self.B):
+                    self._box(b)
+            elif ti.static(serial == "decide"):
+                for b in range(self.B):
+                    self.neighbours.decide(b, False)
+            ti.atomic_add(self.sync[SYNC_RELEASED], 1)
+        else:
+            while ti.atomic_or(self.sync[SYNC_RELEASED], 0) <= passed:
+                pass
+        return passed + 1
+
+    @ti.func
+    def _any_rebuild(self):
+        r = 0
+        for b in range(self.B):
+            r |= self.neighbours.need_rebuild[b]
+        return r
