@@ -163,10 +163,10 @@ class Engine(Phases):
     def _advance_together(self, steps: ti.i32):
         """``steps`` steps of every system in one launch on the CPU, the threads together on
         every phase: one task a thread, each taking its share of the grains of a per-grain
-        phase, and a gate between phases (:meth:`~activegran.gates.Gates._gate`), where the last task to
-        arrive runs the per-system phases.  Three gates a step (four in a rebuild), and no
-        return to Taichi's thread pool between phases (its hand-offs cost a step of one launch
-        a step about as much as 20000 grain-steps).  The phases' order is that of
+        phase, and a gate between phases (:meth:`~activegran.gates.Gates._gate`), where the
+        last task to arrive runs the per-system phases.  Two gates a step (three in a
+        rebuild), and no return to Taichi's thread pool between phases (its hand-offs cost a
+        step of one launch a step about as much as 20000 grain-steps).  The phases' order is that of
         :meth:`_advance_systems`: box, [drift, decide, bin, forces, totals, box] per step, the
         totals and box of consecutive steps run together."""
         self.sync[SYNC_ARRIVED] = 0
