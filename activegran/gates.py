@@ -25,10 +25,19 @@ SYNC_SPARE, SYNC_ARRIVED, SYNC_RELEASED, SYNC_SLOTS = 0, 16, 32, 48
 GATE_SHARE = 400
 
 
+def usable_cores() -> int:
+    """The cores this process may run on (its CPU affinity, as a batch scheduler sets it)."""
+    try:
+        return len(os.sched_getaffinity(0))
+    except (AttributeError, OSError):   # not on Linux
+        return os.cpu_count() or 1
+
+
 def gate_tasks(systems: int, particles: int, threads: int) -> int:
     """The tasks (threads) of a "grains" launch on the CPU: all ``threads``, as long as each
-    takes at least :data:`GATE_SHARE` grains."""
-    return max(1, min(int(threads), systems * particles // GATE_SHARE))
+    takes at least :data:`GATE_SHARE` grains and has a core of its own (a spinning task
+    waiting for one that has no core would wait a time slice at every gate)."""
+    return max(1, min(int(threads), usable_cores(), systems * particles // GATE_SHARE))
 
 
 class Gates:

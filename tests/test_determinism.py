@@ -72,8 +72,11 @@ if __name__ == "__main__":   # rewrite the reference (the physics changed on pur
     print(f"wrote {REFERENCE}")
 
 
-def test_auto_parallel_mode_follows_the_cost_model():
+def test_auto_parallel_mode_follows_the_cost_model(monkeypatch):
+    from activegran import gates
     from activegran.engine import choose_parallel
+
+    monkeypatch.setattr(gates, "usable_cores", lambda: 16)   # whatever machine runs the test
 
     cpu = dict(arch="cpu", threads=2)
     assert choose_parallel("auto", 8, 1000, **cpu) == "systems"      # a batch: whole systems
@@ -90,8 +93,10 @@ def test_auto_parallel_mode_follows_the_cost_model():
 
 
 def test_a_grains_launch_gives_each_task_enough_grains():
-    from activegran.gates import GATE_SHARE, gate_tasks
+    from activegran.gates import GATE_SHARE, gate_tasks, usable_cores
 
-    assert gate_tasks(1, 1000, 16) == 1000 // GATE_SHARE   # not 16 tasks of 62 grains
-    assert gate_tasks(1, 100_000, 16) == 16
+    cores = usable_cores()
+    assert gate_tasks(1, 1000, 16) == min(cores, 1000 // GATE_SHARE)  # not 16 tasks of 62
+    assert gate_tasks(1, 100_000, 16) == min(cores, 16)
+    assert gate_tasks(1, 100_000, cores + 4) == cores      # never more tasks than cores
     assert gate_tasks(1, 100, 2) == 1                      # never none
