@@ -7,7 +7,10 @@
 For each N, ``A_t`` is where ``mu(A)`` at I = 3e-3 extrapolates to zero over its falling part
 (:class:`activegran.analysis.rigidity.RigidityTransition`, the rule of ``activegran analyze``,
 applied to mu at this one I rather than to the quasi-static mu_c), with the error of that line
-fit.  Writes ``table.md``, ``a_t_vs_n.png`` and the points used (``points.csv``) with -o.
+fit.  That line depends on which points count as falling; ``A_half``, where mu first falls to
+half its passive value (linear between the two activities around it, errors propagated from
+the three mu), places the fall without a fit.  Writes ``table.md``, ``a_t_vs_n.png`` and the
+points used (``points.csv``) with -o.
 """
 
 from __future__ import annotations
@@ -61,13 +64,34 @@ def transition(rows: list[dict]) -> dict:
     return out
 
 
+def half_point(mine: list[dict]) -> tuple[float, float]:
+    """(A_half, error): the activity where mu, rows sorted by A, first falls below half its
+    value at A = 0, linear between the two points around it; NaN where it does not."""
+    passive = next((r for r in mine if r["activity"] == 0.0), None)
+    if passive is None:
+        return math.nan, math.nan
+    half = 0.5 * passive["mu"]
+    for r1, r2 in zip(mine, mine[1:]):
+        if r1["mu"] >= half > r2["mu"]:
+            da, dmu = r2["activity"] - r1["activity"], r1["mu"] - r2["mu"]
+            a = r1["activity"] + (r1["mu"] - half) / dmu * da
+            # dA/dmu1, dA/dmu2, dA/dmu(0) (half = mu(0)/2)
+            grads = (da * (half - r2["mu"]) / dmu**2, da * (r1["mu"] - half) / dmu**2,
+                     -0.5 * da / dmu)
+            errs = (r1["mu_err"], r2["mu_err"], passive["mu_err"])
+            return a, math.sqrt(sum((g * e) ** 2 for g, e in zip(grads, errs)))
+    return math.nan, math.nan
+
+
 def markdown(result: dict) -> str:
-    lines = ["| N | A values (strain averaged) | A_t | " + " | ".join(f"mu at A = {a:g}"
-                                                                   for a in SHOWN) + " |",
-             "|---|---|---|" + "---|" * len(SHOWN)]
+    lines = ["| N | A values (strain averaged) | A_t | A_half | "
+             + " | ".join(f"mu at A = {a:g}" for a in SHOWN) + " |",
+             "|---|---|---|---|" + "---|" * len(SHOWN)]
     for n, (rt, mine) in result.items():
         at = (f"{rt.a_t:.3f} ± {rt.a_t_err:.3f}" if np.isfinite(rt.a_t)
               else f"undetermined ({rt.reason})")
+        a_half, a_half_err = half_point(mine)
+        at += f" | {a_half:.3f} ± {a_half_err:.3f}" if np.isfinite(a_half) else " | not reached"
         mus = []
         for a in SHOWN:
             r = next((r for r in mine if math.isclose(r["activity"], a)), None)
@@ -89,8 +113,14 @@ def figure(result: dict, path: Path):
         a = [r["activity"] for r in mine]
         ax_mu.errorbar(a, [r["mu"] for r in mine], [r["mu_err"] for r in mine], marker="o",
                        ms=4, capsize=2, color=f"C{k}", label=f"N = {n}")
+        first = k == 0
         if np.isfinite(rt.a_t):
-            ax_at.errorbar([n], [rt.a_t], [rt.a_t_err], marker="s", capsize=3, color=f"C{k}")
+            ax_at.errorbar([n], [rt.a_t], [rt.a_t_err], marker="s", capsize=3, color=f"C{k}",
+                           label="A_t (mu extrapolated to 0)" if first else None)
+        a_half, a_half_err = half_point(mine)
+        if np.isfinite(a_half):
+            ax_at.errorbar([n], [a_half], [a_half_err], marker="o", mfc="white", capsize=3,
+                           color=f"C{k}", label="A_half (mu = mu(A = 0)/2)" if first else None)
     ax_mu.axhline(0, color="0.6", lw=0.8)
     ax_mu.set_xlabel("A")
     ax_mu.set_ylabel(f"mu at I = {INERTIAL_NUMBER:g}")
@@ -100,7 +130,8 @@ def figure(result: dict, path: Path):
     ax_at.xaxis.set_minor_locator(matplotlib.ticker.NullLocator())
     ax_at.set_xlim(min(result) / 1.5, max(result) * 1.5)
     ax_at.set_xlabel("N")
-    ax_at.set_ylabel("A_t (mu extrapolated to 0)")
+    ax_at.set_ylabel("activity of the transition")
+    ax_at.legend(fontsize=8)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)

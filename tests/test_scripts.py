@@ -78,6 +78,12 @@ def test_size_study_reads_n_from_the_run_files_and_finds_a_t(tiny_run_file, tmp_
     assert {r["particles"] for r in rows} == {40} and len(rows) == a.size - 1
     rt, _ = mod.transition(rows)[40]
     assert rt.a_t == pytest.approx(0.55, abs=1e-6)
+    a_half, a_half_err = mod.half_point(mod.transition(rows)[40][1])
+    assert a_half == pytest.approx(0.375, abs=1e-9)       # 0.25 (0.55 - A)/0.35 = 0.125
+    # errors: 0.005 on each mu, through dA/dmu1, dA/dmu2, dA/dmu0 of the interpolation
+    dmu = 0.25 - 0.25 * 0.15 / 0.35
+    grads = (0.2 * (0.125 - 0.25 * 0.15 / 0.35) / dmu**2, 0.2 * 0.125 / dmu**2, -0.1 / dmu)
+    assert a_half_err == pytest.approx(0.005 * np.sqrt(sum(g * g for g in grads)), rel=1e-9)
     assert mod.main([str(folder), "-o", str(tmp_path / "out")]) == 0
     assert "| 40 |" in capsys.readouterr().out
     assert {p.name for p in (tmp_path / "out").iterdir()} == {"table.md", "a_t_vs_n.png",
