@@ -5,6 +5,10 @@ arrive runs the per-system phases.  Many steps go in one launch, with no return 
 thread pool between phases (whose wake-ups cost a step of one launch a step about as much as
 20000 grain-steps on a 2-core machine).
 
+The phases update fields with plain stores (``x = x + v``), not ``x += v``: in this kernel
+Taichi cannot see that a grain's share is private to its task, and compiles ``+=`` on a field
+into an atomic (a compare-and-swap loop for a float).
+
 The gates spin: each task needs a core of its own.  On a machine whose cores are all busy
 with other work, a task that loses its core holds the others at the next gate for a time
 slice; there ``engine.parallel = "systems"`` (or fewer threads) is the better choice.
@@ -55,6 +59,11 @@ class Gates:
         self.stagger = int(os.environ.get("ACTIVEGRAN_STAGGER", "0"))
         # the gate counts (not state: reset by each launch)
         self.sync = ti.field(ti.i32, shape=SYNC_SLOTS)
+        if self.tasks > 1:   # one task a thread, or the first task spins for ever at a gate
+            cfg = ti.lang.impl.current_cfg()
+            if cfg.make_cpu_multithreading_loop or self.tasks > cfg.cpu_max_num_threads:
+                raise RuntimeError("the grains launch needs Taichi started by "
+                                   "activegran.backend.init (one task a thread); it was not")
 
     @ti.func
     def _share(self, phase: ti.template(), advance: ti.template(), t):
@@ -86,12 +95,11 @@ class Gates:
         lines, the waiting tasks reading only the second."""
         if ti.atomic_add(self.sync[SYNC_ARRIVED], 1) == (passed + 1) * self.tasks - 1:
             if ti.static(serial == "box"):
+                # the totals of every system, then the box of every system: in one loop body
+                # fast math fused the two in registers and rounded the barostat's total stress
+                # differently from the other modes; in two loops the box reads them back
                 for b in range(self.B):
                     self._totals(b)
-                # the box reads the totals back from memory, as in the other modes (an atomic
-                # between them: kernels are compiled with fast math, and an expression of the
-                # totals and the box fused in registers would round differently)
-                ti.atomic_or(self.sync[SYNC_RELEASED], 0)
                 for b in range(self.B):
                     self._box(b)
             elif ti.static(serial == "decide"):

@@ -114,10 +114,10 @@ class NeighbourList:
                 self.need_rebuild[b] = 1
                 self.max_disp2[b] = 0.0
                 wrapped = self._geo.wrap_offset(e.offset[b], e.lx[b])
-                e.offset_wraps[b] += ti.cast(ti.round((e.offset[b] - wrapped) / e.lx[b]),
-                                             ti.i32)
+                turns = ti.cast(ti.round((e.offset[b] - wrapped) / e.lx[b]), ti.i32)
+                e.offset_wraps[b] = e.offset_wraps[b] + turns
                 e.offset[b] = wrapped
-                self.rebuilds[b] += 1
+                self.rebuilds[b] = self.rebuilds[b] + 1
                 self.build_strain[b] = e.strain[b]
                 self.build_lx[b] = e.lx[b]
                 self.build_ly[b] = e.ly[b]
@@ -149,11 +149,12 @@ class NeighbourList:
             e.x[b, i] = r
             # the same unwrapped position: x lost k a_2 + m a_1 - k n L_x (offset = D - n L_x)
             m = ti.round((old[0] - k * e.offset[b] - r[0]) / e.lx[b])
-            e.image[b, i] += ti.Vector([ti.cast(m, ti.i32) - ti.cast(k, ti.i32)
-                                        * e.offset_wraps[b], ti.cast(k, ti.i32)])
-            e.u[b, i] -= jump
-            e.uh[b, i] -= jump
-            e.up[b, i] -= jump
+            n = ti.Vector([ti.cast(m, ti.i32) - ti.cast(k, ti.i32) * e.offset_wraps[b],
+                           ti.cast(k, ti.i32)])
+            e.image[b, i] = e.image[b, i] + n
+            e.u[b, i] = e.u[b, i] - jump
+            e.uh[b, i] = e.uh[b, i] - jump
+            e.up[b, i] = e.up[b, i] - jump
             cx, cy = self._cell_of(b, r)
             c = cy * self.ncx[b] + cx
             slot = ti.atomic_add(self.cell_n[b, c], 1)

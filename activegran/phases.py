@@ -281,11 +281,11 @@ class Phases(ForcePhase, Gates):
             if self.loco_time[b] > 0.0:
                 c = relaxed_share(dt, self.loco_time[b])
                 self.loco_v[b] = c * vcm
-                self.drift[b] += dt * (vcm - self.loco_v[b])
+                self.drift[b] = self.drift[b] + dt * (vcm - self.loco_v[b])
                 self.loco_x[b] = c * self.drift[b]
-                self.drift[b] -= self.loco_x[b]
+                self.drift[b] = self.drift[b] - self.loco_x[b]
             else:
-                self.drift[b] += dt * vcm
+                self.drift[b] = self.drift[b] + dt * vcm
             # barostat: d ln L/dt = (s - P)/(K T_b), integrated exactly over dt
             sx, sy = 1.0, 1.0
             if self.baro_coef[b] > 0.0:
@@ -301,20 +301,20 @@ class Phases(ForcePhase, Gates):
                     sx = box_scale(self.baro_coef[b], s, self.pressure, dt)
                     sy = sx
             self.scale[b] = ti.Vector([sx, sy])
-            self.lx[b] *= sx
-            self.ly[b] *= sy
-            self.offset[b] *= sx
+            self.lx[b] = self.lx[b] * sx
+            self.ly[b] = self.ly[b] * sy
+            self.offset[b] = self.offset[b] * sx
             if self.mode[b] == MODE_SHEAR:
                 # not wrapped here: the stored pair images (phase 5) assume the offset
                 # moves continuously between two builds; it is wrapped at the build
-                self.offset[b] += rate * self.ly[b] * dt
-                self.strain[b] += rate * dt
+                self.offset[b] = self.offset[b] + rate * self.ly[b] * dt
+                self.strain[b] = self.strain[b] + rate * dt
                 self.force_now[b] = active_amplitude(self.force_target[b], self.strain[b],
                                                      self.ramp_strain[b])
             else:
                 self.force_now[b] = 0.0
-            self.time[b] += dt
-            self.steps[b] += 1
+            self.time[b] = self.time[b] + dt
+            self.steps[b] = self.steps[b] + 1
 
     @ti.func
     def _drift(self, b, i):
@@ -339,7 +339,7 @@ class Phases(ForcePhase, Gates):
             self.uh[b, i] = u
             self.up[b, i] = u + 0.5 * dt * self.force[b, i] * inv_m
             self.omegah[b, i] = w
-            self.theta[b, i] += dt * w
+            self.theta[b, i] = self.theta[b, i] + dt * w
             if self.force_target[b] != 0.0:   # only an active system reads its axes
                 self.axis[b, i] = turned(self.axis[b, i], dt * w)
 
@@ -385,8 +385,8 @@ class Phases(ForcePhase, Gates):
             self.inst[b, Q.box_lx] = self.lx[b]
             self.inst[b, Q.box_ly] = self.ly[b]
             for q in ti.static(range(NQ)):
-                self.acc[b, q] += self.inst[b, q]
-            self.acc_steps[b] += 1
+                self.acc[b, q] = self.acc[b, q] + self.inst[b, q]
+            self.acc_steps[b] = self.acc_steps[b] + 1
 
     # the phases as single loops (engine "grains" mode, scripts/profile_step.py)
     @ti.func

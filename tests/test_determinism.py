@@ -11,19 +11,24 @@ import pytest
 
 SCRIPT = """
 import sys, numpy as np
-from activegran import config
+from activegran import config, gates
 from activegran.simulation import Simulation
 for mode in sys.argv[2:]:   # the modes of one thread count share a process (one Taichi start)
+    # "step": the grains mode as CUDA runs it, one launch a step
     cfg = config.load(overrides={"system.particles": 400, "preparation.duration": 2.0,
                                  "run.strain": 0.2, "run.transient_strain": 0.05,
-                                 "flow.activity": 0.5, "engine.parallel": mode})
+                                 "flow.activity": 0.5,
+                                 "engine.parallel": "grains" if mode == "step" else mode})
     sim = Simulation([cfg, cfg.replace(system__seed=2),
                       cfg.replace(system__seed=3, flow__activity=1.0, flow__activity_onset="ramp",
                                   barostat__stress="total", locostat__reading="rate")])
-    sim.run()
     e = sim.engine
-    assert e.parallel == mode
-    assert mode == "systems" or e.tasks == e.threads   # the grains of every thread's task gated
+    if mode == "step":
+        e.advance = lambda steps: [e._step_grains() for _ in range(int(steps))]
+    sim.run()
+    assert e.parallel == ("grains" if mode == "step" else mode)
+    # every thread a gated task (one task on a machine with one core)
+    assert mode == "systems" or e.tasks == min(e.threads, gates.usable_cores())
     np.savez(f"{sys.argv[1]}{mode}.npz", x=e.x.to_numpy(), u=e.u.to_numpy(), w=e.omega.to_numpy(),
              xi=e.neighbours.xi.to_numpy(), inst=e.inst.to_numpy())
 """
@@ -38,7 +43,7 @@ def trajectories(tmp_path) -> dict:
     out = {}
     # the last: the second task of each "grains" phase held back (ACTIVEGRAN_STAGGER), so that
     # a phase begun before the one before has ended everywhere (a missing gate) changes bits
-    for threads, modes, stagger in ((1, ("systems",), 0), (2, ("systems", "grains"), 0),
+    for threads, modes, stagger in ((1, ("systems",), 0), (2, ("systems", "grains", "step"), 0),
                                     (2, ("grains",), 20000)):
         stem = tmp_path / f"t{threads}s{stagger}"
         env = dict(os.environ, ACTIVEGRAN_THREADS=str(threads), ACTIVEGRAN_STAGGER=str(stagger))
