@@ -25,7 +25,7 @@ SYNC_SPARE, SYNC_ARRIVED, SYNC_RELEASED, SYNC_SLOTS = 0, 16, 32, 48
 # the fewest grains a task of a "grains" launch on the CPU takes (Engine._advance_together):
 # below it the gates cost more than a thread gains (measured on 2 threads, B = 1, against one
 # thread stepping the system alone: N = 300, 150 grains a task, 0.7x; N = 500, 1.1x; N = 1000,
-# 1.3x in the bench state and 1.6-1.8x in a quasi-static one; docs/performance.md)
+# 1.3x, before the phases' plain stores made it 1.7x; docs/performance.md)
 GATE_SHARE = 400
 
 
@@ -62,8 +62,9 @@ class Gates:
         if self.tasks > 1:   # one task a thread, or the first task spins for ever at a gate
             cfg = ti.lang.impl.current_cfg()
             if cfg.make_cpu_multithreading_loop or self.tasks > cfg.cpu_max_num_threads:
-                raise RuntimeError("the grains launch needs Taichi started by "
-                                   "activegran.backend.init (one task a thread); it was not")
+                raise RuntimeError("engine.parallel = grains needs one task a thread, but "
+                                   "Taichi was not started by activegran.backend.init: start "
+                                   "it there, or use engine.parallel = systems")
 
     @ti.func
     def _share(self, phase: ti.template(), advance: ti.template(), t):
