@@ -70,17 +70,10 @@ class Gates:
     def _share(self, phase: ti.template(), advance: ti.template(), t):
         """Task t's even share of a per-grain phase over every system (blocks of grains:
         "forces"), in a launch of :meth:`Engine._advance_together`."""
-        items = self.B * self.N
-        share = self.share_grains
-        if ti.static(phase == "forces"):
-            items = self.B * self.NB
-            share = self.share_blocks
         if ti.static(self.stagger > 0):
             for _ in range(t * self.stagger):
                 ti.atomic_add(self.sync[SYNC_SPARE], 0)
-        lo = ti.min(t * share, items)
-        for k in range(lo, ti.min(lo + share, items)):
-            self._one(phase, advance, k)
+        self._chunk(phase, advance, t, self.share_grains, self.share_blocks)
 
     @ti.func
     def _gate(self, passed, serial: ti.template()):

@@ -230,20 +230,30 @@ class Phases(ForcePhase, Gates):
     def _each(self, phase: ti.template(), advance: ti.template()):
         """A per-grain phase (per block of grains: "forces") over every system, in parallel.
         On the CPU each thread takes one contiguous chunk (see backend.init)."""
-        items = self.B * self.N
-        chunk = self.chunk_grains
-        if ti.static(phase == "forces"):
-            items = self.B * self.NB
-            chunk = self.chunk_blocks
         if ti.static(self.threads > 0):
             ti.loop_config(block_dim=1)
             for t in range(self.threads):
-                lo = ti.min(t * chunk, items)
-                for k in range(lo, ti.min(lo + chunk, items)):
-                    self._one(phase, advance, k)
+                self._chunk(phase, advance, t, self.chunk_grains, self.chunk_blocks)
         else:
+            items = self.B * self.N
+            if ti.static(phase == "forces"):
+                items = self.B * self.NB
             for k in range(items):
                 self._one(phase, advance, k)
+
+    @ti.func
+    def _chunk(self, phase: ti.template(), advance: ti.template(), t,
+               grains: ti.template(), blocks: ti.template()):
+        """Chunk t of a per-grain phase over every system: items ``t * size`` on, ``size``
+        = ``grains`` grains (``blocks`` blocks of grains for "forces"), cut at the end."""
+        items = self.B * self.N
+        size = grains
+        if ti.static(phase == "forces"):
+            items = self.B * self.NB
+            size = blocks
+        lo = ti.min(t * size, items)
+        for k in range(lo, ti.min(lo + size, items)):
+            self._one(phase, advance, k)
 
     @ti.func
     def _one(self, phase: ti.template(), advance: ti.template(), k):
