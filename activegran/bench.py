@@ -49,6 +49,14 @@ def bench_simulation(n, b, arch="cpu", threads=0, parallel="auto"):
         preparation.RSA_LIMIT = limit
 
 
+def launched(engine) -> dict:
+    """The steps an engine has launched in each form: its watch's count where ``auto`` times
+    the two CPU forms (:class:`activegran.gates.FormWatch`), else all its steps in its mode."""
+    if engine.watch is not None:
+        return dict(engine.watch.steps)
+    return {engine.parallel: int(engine.steps.to_numpy().max())}
+
+
 def _case(n, b, steps, arch, threads, parallel="auto", barrier=None):
     t0 = time.perf_counter()
     sim = bench_simulation(n, b, arch, threads, parallel)
@@ -71,15 +79,18 @@ def _case(n, b, steps, arch, threads, parallel="auto", barrier=None):
     if barrier is not None:   # concurrent workers: time the same window
         barrier.wait()
     r0 = e.neighbours.rebuilds.to_numpy().sum()
+    forms0 = launched(e)
     t = time.perf_counter()
     e.advance(steps)   # as Simulation.run advances between two observations
     e.steps.to_numpy()
     wall = time.perf_counter() - t
+    forms = {f: n - forms0[f] for f, n in launched(e).items()}
     from .engine import Q
 
     inst = e.instant()
     return dict(
         particles=n, systems=b, arch=arch, threads=threads or "all", parallel=e.parallel,
+        forms=forms,
         precision="float64",
         steps=steps, seconds=round(wall, 4),
         particle_steps_per_s=round(n * b * steps / wall, 1),

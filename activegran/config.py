@@ -129,7 +129,8 @@ class EngineSection:
     threads: int = _p(0, lo=0, hi=4096, doc="CPU threads (0 = all)")
     parallel: str = _p("auto", choices=PARALLEL,
                        doc="how threads share a batch: whole systems each, or the grains of "
-                           "every system (auto: by batch and system size; docs/performance.md)")
+                           "every system (auto: by batch and system size, then by timing both "
+                           "on the CPU; docs/performance.md)")
     skin: float = _p(0.3, lo=0.0, lo_open=True, hi=5.0, doc="Verlet skin [d]")
     neighbour_capacity: int = _p(16, lo=4, hi=1024, doc="neighbour slots per grain")
     histogram_bins: int = _p(36, lo=4, hi=3600, doc="bins of the orientation histograms")

@@ -40,7 +40,7 @@ import taichi as ti
 from . import backend
 from .config import PARALLEL
 from .contact import elastic_energy_half, law_from
-from .gates import SYNC_ARRIVED, SYNC_RELEASED, gate_tasks
+from .gates import SYNC_ARRIVED, SYNC_RELEASED, FormWatch, gate_tasks
 from .neighbours import FLAG_CELL_OVERFLOW, FLAG_NEIGHBOUR_OVERFLOW  # noqa: F401 (API)
 from .observables import INSTANT  # noqa: F401 (API)
 from .phases import MODE_COMPRESS, MODE_SHEAR, NQ, NRAW, Phases, Q, R, loop_chunk  # noqa: F401
@@ -110,6 +110,10 @@ class Engine(Phases):
         backend.ensure()   # Taichi on first use (on the arch and threads asked for before)
         self.parallel = choose_parallel(params.parallel, int(systems), int(particles))
         super().__init__(systems, particles, params)
+        # auto chose the gates on the CPU: launch them or one thread a system, whichever is
+        # faster on the machine now (FormWatch; the same numbers either way)
+        self.watch = (FormWatch() if params.parallel == "auto" and self.parallel == "grains"
+                      and self.threads > 0 else None)
 
     def advance(self, steps: int = 1):
         """``steps`` velocity-Verlet steps of every running system.
@@ -120,23 +124,28 @@ class Engine(Phases):
         launch for many steps.  ``"grains"``: on the CPU launches of as many steps, the
         threads taking each phase together (:meth:`_advance_together`); on CUDA one launch a
         step, each phase a loop over every grain of every system.  All give the same numbers
-        bit for bit.
+        bit for bit, so where ``auto`` chose ``grains`` on the CPU, :attr:`watch` launches
+        whichever of the two CPU forms is faster on the machine now.
         """
         steps = int(steps)
         if self.parallel == "grains" and self.threads == 0:   # CUDA: a launch a step
             for _ in range(steps):
                 self._step_grains()
             return
-        if self.parallel == "systems":
-            per_thread, launch = -(-self.B // max(1, self.threads)) * self.N, self._advance_systems
-        else:
-            per_thread, launch = self.share_grains, self._advance_together
         # launches of at most ~0.3 s (one thread steps ~7e6 grains/s): a launch cannot be
         # interrupted, and Ctrl-C waits for it
-        most = max(1, min(STEPS_PER_LAUNCH, GRAINS_PER_LAUNCH // per_thread))
+        per_thread = {"systems": -(-self.B // max(1, self.threads)) * self.N,
+                      "grains": self.share_grains}
+        launches = {"systems": self._advance_systems, "grains": self._advance_together}
         while steps > 0:
-            n = min(steps, most)
-            launch(n)
+            form, cap = (self.watch.plan() if self.watch is not None
+                         else (self.parallel, None))
+            n = min(steps, max(1, min(STEPS_PER_LAUNCH, GRAINS_PER_LAUNCH // per_thread[form],
+                                      cap or STEPS_PER_LAUNCH)))
+            if self.watch is not None:
+                self.watch.time(form, launches[form], n)
+            else:
+                launches[form](n)
             steps -= n
 
     def step(self):

@@ -9,12 +9,15 @@ The phases update fields with plain stores (``x = x + v``), not ``x += v``: in t
 Taichi cannot see that a grain's share is private to its task, and compiles ``+=`` on a field
 into an atomic (a compare-and-swap loop for a float).
 
-The gates spin: each task needs a core of its own.  On a machine whose cores are all busy
-with other work, a task that loses its core holds the others at the next gate for a time
-slice; there ``engine.parallel = "systems"`` (or fewer threads) is the better choice.
+The gates spin: each task needs a core of its own.  On a machine whose cores are busy with
+other work, a task that loses its core holds the others at the next gate for a time slice (a
+step of 1000 grains then took 4 ms instead of 0.07).  So where ``engine.parallel = "auto"``
+chose this form, a :class:`FormWatch` times its launches against those of the ``systems``
+form (the same numbers bit for bit) and launches whichever is faster now.
 """
 
 import os
+import time
 
 import taichi as ti
 
@@ -111,3 +114,64 @@ class Gates:
         for b in range(self.B):
             r |= self.neighbours.need_rebuild[b]
         return r
+
+
+class FormWatch:
+    """Which form an ``auto`` engine on the CPU launches: its ``grains`` launches (the gates)
+    or ``systems`` launches (one thread a system, no gates), whichever took the least time a
+    step when last timed.  The forms give the same numbers bit for bit, so switching between
+    launches changes no result; it only follows the machine (the gates are fast with a core
+    a task, and slow by a time slice a gate when other work takes the cores).
+
+    The first two launches of each form (the first compiles) are probes of at most
+    :data:`PROBE_STEPS` steps.  Then, after at least :data:`PROBE_EVERY` launches of the
+    chosen form, and once these took at least 1/:data:`PROBE_SHARE` times what a probe of the
+    other form should cost (so probes take at most that share of the time, however slow the
+    other form is now), a probe times the other form again: the choice comes back when the
+    machine does.  ``steps``: the steps each form has run."""
+
+    PROBE_EVERY = 50
+    PROBE_STEPS = 32
+    PROBE_SHARE = 0.02
+    FORMS = ("grains", "systems")
+
+    def __init__(self, clock=time.perf_counter):
+        self.clock = clock
+        self.cost = dict.fromkeys(self.FORMS)    # seconds a step, last timed (None: not yet)
+        self.compiled = set()
+        self.steps = dict.fromkeys(self.FORMS, 0)
+        self.launches = 0    # of the chosen form since the last probe, and their seconds
+        self.elapsed = 0.0
+
+    def plan(self):
+        """``(form, most)``: the form of the next launch and the most steps it should take
+        (``None``: a launch as long as the form's own)."""
+        for form in self.FORMS:
+            if self.cost[form] is None:   # not timed yet (its first launch compiles)
+                return form, self.PROBE_STEPS
+        best = self.choice()
+        other = next(f for f in self.FORMS if f != best)
+        if (self.launches >= self.PROBE_EVERY
+                and self.elapsed * self.PROBE_SHARE >= self.cost[other] * self.PROBE_STEPS):
+            self.launches, self.elapsed = 0, 0.0
+            return other, self.PROBE_STEPS
+        return best, None
+
+    def choice(self) -> str:
+        """The form that took the least time a step when last timed."""
+        return min(self.FORMS, key=lambda f: self.cost[f])
+
+    def time(self, form, launch, steps):
+        """Run ``launch(steps)`` as a launch of ``form``, timed (ti.sync, then the clock)."""
+        t0 = self.clock()
+        launch(steps)
+        ti.sync()
+        seconds = self.clock() - t0
+        self.steps[form] += steps
+        if form not in self.compiled:   # its compile: time the next one
+            self.compiled.add(form)
+            return
+        if None not in self.cost.values() and form == self.choice():
+            self.launches += 1
+            self.elapsed += seconds
+        self.cost[form] = seconds / steps

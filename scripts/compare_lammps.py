@@ -154,6 +154,7 @@ VIRIAL_PARTS = tuple(f"{name}_{ab}" for name in ("active", "swim", "origin")
 def worker(spec: dict) -> dict:
     """Runs in its own process (one Taichi thread pool): prepare, export the packing, then
     either time ``Engine.advance`` (``bench``) or shear and summarise (``physics``)."""
+    from activegran.bench import launched
     from activegran.simulation import Simulation
 
     over = dict(spec["overrides"])
@@ -193,11 +194,13 @@ def worker(spec: dict) -> dict:
             Path(spec["go"] + f".ready{spec['worker']}").touch()
             while not Path(spec["go"]).exists():
                 time.sleep(0.001)
+        forms0 = launched(e)
         t0 = time.perf_counter()
         e.advance(steps)
         e.steps.to_numpy()
         wall = time.perf_counter() - t0
         out.update(steps=steps, seconds=round(wall, 4), parallel=e.parallel,
+                   forms={f: n - forms0[f] for f, n in launched(e).items()},
                    particle_steps_per_s=cfg.system.particles * b * steps / wall)
         return out
     p = cfg.flow.pressure

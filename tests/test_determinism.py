@@ -1,5 +1,6 @@
 """Same seed, 1 and 2 CPU threads, threads sharing out whole systems or the grains of every
-system: bit-identical trajectories (no order-dependent float sums)."""
+system, or switching between the two from launch to launch: bit-identical trajectories (no
+order-dependent float sums)."""
 
 import os
 import subprocess
@@ -14,19 +15,30 @@ import sys, numpy as np
 from activegran import config, gates
 from activegran.simulation import Simulation
 for mode in sys.argv[2:]:   # the modes of one thread count share a process (one Taichi start)
-    # "step": the grains mode as CUDA runs it, one launch a step
+    # "step": the grains mode as CUDA runs it, one launch a step; "watch": grains and systems
+    # launches in turn, as auto's FormWatch may switch between them
     cfg = config.load(overrides={"system.particles": 400, "preparation.duration": 2.0,
                                  "run.strain": 0.2, "run.transient_strain": 0.05,
                                  "flow.activity": 0.5,
-                                 "engine.parallel": "grains" if mode == "step" else mode})
+                                 "engine.parallel": mode if mode in config.PARALLEL else "grains"})
     sim = Simulation([cfg, cfg.replace(system__seed=2),
                       cfg.replace(system__seed=3, flow__activity=1.0, flow__activity_onset="ramp",
                                   barostat__stress="total", locostat__reading="rate")])
     e = sim.engine
     if mode == "step":
         e.advance = lambda steps: [e._step_grains() for _ in range(int(steps))]
+    if mode == "watch":   # the two CPU forms of auto's FormWatch taking turns, 7 steps a launch
+        class Turns(gates.FormWatch):
+            turn = 0
+
+            def plan(self):
+                self.turn += 1
+                return self.FORMS[self.turn % 2], 7
+        e.watch = Turns()
     sim.run()
-    assert e.parallel == ("grains" if mode == "step" else mode)
+    if mode == "watch":
+        assert min(e.watch.steps.values()) > 1000, e.watch.steps
+    assert e.parallel == ("grains" if mode in ("step", "watch") else mode)
     # every thread a gated task (one task on a machine with one core)
     assert mode == "systems" or e.tasks == min(e.threads, gates.usable_cores())
     np.savez(f"{sys.argv[1]}{mode}.npz", x=e.x.to_numpy(), u=e.u.to_numpy(), w=e.omega.to_numpy(),
@@ -43,7 +55,7 @@ def trajectories(tmp_path) -> dict:
     out = {}
     # the last: the second task of each "grains" phase held back (ACTIVEGRAN_STAGGER), so that
     # a phase begun before the one before has ended everywhere (a missing gate) changes bits
-    for threads, modes, stagger in ((1, ("systems",), 0), (2, ("systems", "grains", "step"), 0),
+    for threads, modes, stagger in ((1, ("systems",), 0), (2, ("systems", "grains", "step", "watch"), 0),
                                     (2, ("grains",), 20000)):
         stem = tmp_path / f"t{threads}s{stagger}"
         env = dict(os.environ, ACTIVEGRAN_THREADS=str(threads), ACTIVEGRAN_STAGGER=str(stagger))
@@ -105,3 +117,48 @@ def test_a_grains_launch_gives_each_task_enough_grains():
     assert gate_tasks(1, 100_000, 16) == min(cores, 16)
     assert gate_tasks(1, 100_000, cores + 4) == cores      # never more tasks than cores
     assert gate_tasks(1, 100, 2) == 1                      # never none
+
+
+class _Machine:
+    """A clock and two launches whose cost a step the test sets: the watch's view of a machine."""
+
+    def __init__(self, grains, systems):
+        self.now, self.cost = 0.0, {"grains": grains, "systems": systems}
+
+    def launch(self, form):
+        def run(steps):
+            self.now += steps * self.cost[form]
+        return run
+
+
+def _watch_run(watch, machine, steps):
+    """Advance as Engine.advance does with a watch (launches of at most 256 steps)."""
+    while steps > 0:
+        form, cap = watch.plan()
+        n = min(steps, 256, cap or 256)
+        watch.time(form, machine.launch(form), n)
+        steps -= n
+
+
+def test_the_form_watch_launches_the_faster_form_and_comes_back(monkeypatch):
+    """auto's FormWatch (an engine whose auto chose the gates on the CPU): on a machine whose
+    other work holds the gates up (a step 100x dearer) it launches one thread a system, with at
+    most PROBE_SHARE of the time in probes of the gates; when the cores are free again it goes
+    back to the gates."""
+    from activegran import gates
+
+    machine = _Machine(grains=7e-3, systems=70e-6)     # the cores busy: a gate waits a slice
+    monkeypatch.setattr(gates.ti, "sync", lambda: None)
+    watch = gates.FormWatch(clock=lambda: machine.now)
+    _watch_run(watch, machine, 1000)                   # the first launches: compiles, probes
+    assert watch.choice() == "systems"
+    start = dict(watch.steps), machine.now
+    _watch_run(watch, machine, 400_000)
+    grains = watch.steps["grains"] - start[0]["grains"]
+    assert watch.steps["systems"] - start[0]["systems"] > 390_000
+    assert 0 < grains * 7e-3 <= 1.5 * gates.FormWatch.PROBE_SHARE * (machine.now - start[1])
+    machine.cost["grains"] = 40e-6                     # free again: the gates are faster
+    before = watch.steps["grains"]
+    _watch_run(watch, machine, 400_000)
+    assert watch.choice() == "grains"
+    assert watch.steps["grains"] - before > 200_000
