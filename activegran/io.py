@@ -12,8 +12,11 @@ Layout (``SCHEMA_VERSION`` in ``/h5md@activegran_schema``)::
     /parameters               config (TOML text), version, git_commit, seed
     /summary/<key>            one scalar per steady-state result (+ <key>_err)
 
-Every time-dependent dataset is chunked and resizable, and the file is flushed
-after each append, so a reader sees every frame written before a crash.
+Every time-dependent dataset is chunked and resizable.  The file is flushed after each
+frame, so a reader sees every frame written before a crash; observables (a row of ~30
+series each sample) are gathered in memory and written together with each frame, at each
+checkpoint, at the end, and at least every ``FLUSH_SECONDS`` (one row at a time, the
+bookkeeping of h5py took more time than the steps between samples).
 The read-only :class:`~activegran.runfile.RunFile` wrapper (one-line errors) lives in
 :mod:`activegran.runfile`; its names are importable from here too. No Taichi here.
 """
@@ -26,6 +29,7 @@ import re
 import shutil
 import subprocess
 import sys
+import time as _time
 from pathlib import Path
 
 import numpy as np
@@ -42,6 +46,8 @@ OLD_SCHEMAS = {1: "written before the axial orientation statistics: its summary 
                   "angle_fx/angle_fv (first harmonic, radians) and no axis_ex/angle_ev; rerun "
                   "the point to get them"}
 DISK_RESERVE_MB = int(os.environ.get("ACTIVEGRAN_DISK_RESERVE_MB", "32"))
+# the longest a run keeps observables in memory before writing them (RunWriter)
+FLUSH_SECONDS = 5.0
 
 
 def git_commit() -> str:
@@ -94,12 +100,13 @@ def _series_datasets(f) -> dict:
     return out
 
 
-def _append(g, value, step, time):
-    n = g["value"].shape[0]
-    for key, v in (("value", value), ("step", step), ("time", time)):
+def _append(g, values, steps, times):
+    """Rows ``values[k]`` at ``steps[k]``, ``times[k]`` onto the series of group g."""
+    n, k = g["value"].shape[0], len(steps)
+    for key, v in (("value", values), ("step", steps), ("time", times)):
         ds = g[key]
-        ds.resize(n + 1, axis=0)
-        ds[n] = v
+        ds.resize(n + k, axis=0)
+        ds[n:n + k] = v
 
 
 def _skeleton(f, config_toml, seed, diameter, mass, attrs):
@@ -140,6 +147,7 @@ class RunWriter:
         tmp = self.path.with_name(self.path.name + ".new")
         self.f = None
         self.n = len(diameter)
+        self._pending, self._written = {}, _time.monotonic()   # observables not yet written
         try:
             self.path.parent.mkdir(parents=True, exist_ok=True)
             _check_free(self.path, "start", "make room and rerun")
@@ -159,6 +167,7 @@ class RunWriter:
         h5py = _h5py()
         self = cls.__new__(cls)
         self.path = Path(path)
+        self._pending, self._written = {}, _time.monotonic()
         try:
             self.f = h5py.File(self.path, "r+")
         except OSError as exc:
@@ -182,7 +191,9 @@ class RunWriter:
         return self
 
     def rows(self) -> dict:
-        """Length of every time series now (stored in checkpoints)."""
+        """Length of every time series now, the observables gathered written first (stored
+        in checkpoints)."""
+        self.flush()
         return {name: int(ds.shape[0]) for name, ds in _series_datasets(self.f).items()}
 
     @contextlib.contextmanager
@@ -209,31 +220,45 @@ class RunWriter:
 
     def _append_frame(self, step, time, box: Box, arrays: dict):
         grains = self.f["particles/grains"]
-        _append(_series(grains["box"], "edges", (2, 2), "f8"), box.edges(), step, time)
+        self._write_observables()
+        _append(_series(grains["box"], "edges", (2, 2), "f8"), [box.edges()], [step], [time])
         shapes = {"position": ((self.n, 2), "f8"), "velocity": ((self.n, 2), "f8"),
                   "theta": ((self.n,), "f8"), "omega": ((self.n,), "f8"),
                   "delta_z": ((self.n,), "f4"), "contact_count": ((self.n,), "i2"),
                   "sliding_count": ((self.n,), "i2")}
         for name, (shape, dtype) in shapes.items():
-            _append(_series(grains, name, shape, dtype), arrays[name], step, time)
+            _append(_series(grains, name, shape, dtype), [arrays[name]], [step], [time])
         self.f.flush()
 
     def append_observables(self, step, time, values: dict):
-        with self._writing():
-            self._append_observables(step, time, values)
-
-    def _append_observables(self, step, time, values: dict):
-        obs = self.f["observables"]
+        """A row of observables (``{name: value}``), written with the next frame, checkpoint
+        (:meth:`rows`), summary or status, or once ``FLUSH_SECONDS`` have passed."""
         for name, v in values.items():
-            v = np.asarray(v)
-            _append(_series(obs, name, v.shape, v.dtype if v.dtype.kind in "iu" else "f8"), v, step, time)
-        self.f.flush()
+            self._pending.setdefault(name, []).append((np.asarray(v), step, time))
+        if _time.monotonic() - self._written > FLUSH_SECONDS:
+            self.flush()
+
+    def flush(self):
+        """Write the observables gathered so far, and flush the file."""
+        with self._writing():
+            self._write_observables()
+            self.f.flush()
+
+    def _write_observables(self):
+        obs = self.f["observables"]
+        for name, rows in self._pending.items():
+            v = rows[0][0]
+            _append(_series(obs, name, v.shape, v.dtype if v.dtype.kind in "iu" else "f8"),
+                    np.stack([r[0] for r in rows]), [r[1] for r in rows], [r[2] for r in rows])
+        self._pending = {}
+        self._written = _time.monotonic()
 
     def write_summary(self, summary: dict, status: str = "complete"):
         with self._writing():
             self._write_summary(summary, status)
 
     def _write_summary(self, summary: dict, status: str):
+        self._write_observables()
         g = self.f.require_group("summary")
         for k, v in summary.items():
             if k in g:
@@ -246,12 +271,21 @@ class RunWriter:
         """``running``, ``interrupted`` (checkpoint written, resumable), ``complete`` or
         ``failed`` (with the one-line ``failure`` message)."""
         with self._writing():
+            self._write_observables()
             self.f.attrs["status"] = text(status)
             if failure is not None:
                 self.f.attrs["failure"] = text(failure)
             self.f.flush()
 
     def close(self):
+        """Write what is gathered (unless a write failed before) and close the file."""
+        try:
+            if self.f is not None and self._pending and not getattr(self, "_broken", False):
+                self.flush()
+        finally:
+            self._close()
+
+    def _close(self):
         f, self.f = self.f, None
         if f:
             try:

@@ -46,6 +46,7 @@ from .frame import Box, Frame
 from .observables import INSTANT
 from .operations import DZ_BINS, Track, default_operations  # noqa: F401 (DZ_BINS: API)
 from .preparation import initial_state
+from .runfile import RunFileError
 
 SUMMARY_KEYS = (
     "inertial_number", "activity", "mu", "phi", "coordination", "sliding_fraction",
@@ -241,8 +242,8 @@ class Simulation:
                 raise
             finally:
                 for w in self.writers:
-                    if w is not None:
-                        with contextlib.suppress(OSError, RuntimeError):
+                    if w is not None:   # (a RunFileError here would hide the one raised)
+                        with contextlib.suppress(OSError, RuntimeError, RunFileError):
                             w.close()
                 self.writers = [None] * self.systems
         if self.failures and len(self.failures) == self.systems:

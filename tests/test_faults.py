@@ -47,6 +47,39 @@ def _frame_arrays(n):
                 sliding_count=np.ones(n))
 
 
+def test_observables_are_written_with_each_frame_checkpoint_and_every_few_seconds(
+        tmp_path, monkeypatch):
+    """A run gathers its observable rows in memory (one row at a time, h5py's bookkeeping
+    took more time than the steps between samples) and writes them with the next frame, at a
+    checkpoint (whose row counts must include them), once FLUSH_SECONDS have passed, and at
+    the end: a reader never sees more than a few seconds' lag, a resume cuts at the right row."""
+    path = tmp_path / "r.h5"
+    w = io.RunWriter(path, "x = 1", 1, np.ones(8), np.ones(8))
+    monkeypatch.setattr(io, "FLUSH_SECONDS", 1e9)
+
+    def mu_rows():
+        return w.f["observables/mu/value"][:].tolist() if "mu" in w.f["observables"] else []
+
+    for k in range(3):
+        w.append_observables(10 * k, 0.1 * k, {"mu": 0.3 + k, "hist": np.arange(4) + k})
+    assert mu_rows() == []                               # gathered, not written yet
+    w.append_frame(30, 0.3, Box(5.0, 5.0, 0.0), _frame_arrays(8))
+    assert mu_rows() == [0.3, 1.3, 2.3]                  # with the frame
+    assert w.f["observables/hist/value"][2].tolist() == [2, 3, 4, 5]
+    assert w.f["observables/mu/step"][:].tolist() == [0, 10, 20]
+    w.append_observables(40, 0.4, {"mu": 4.0, "hist": np.zeros(4, int)})
+    assert w.rows()["observables/mu/value"] == 4          # a checkpoint's rows: written first
+    monkeypatch.setattr(io, "FLUSH_SECONDS", 0.0)
+    w.append_observables(50, 0.5, {"mu": 5.0, "hist": np.zeros(4, int)})
+    assert mu_rows()[-1] == 5.0                          # the time has come: written
+    monkeypatch.setattr(io, "FLUSH_SECONDS", 1e9)
+    w.append_observables(60, 0.6, {"mu": 6.0, "hist": np.zeros(4, int)})
+    w.close()                                            # the end: written
+    with h5py.File(path, "r") as f:
+        assert f["observables/mu/value"][:].tolist() == [0.3, 1.3, 2.3, 4.0, 5.0, 6.0]
+        assert f["observables/mu/time"][-1] == 0.6
+
+
 def test_disk_nearly_full_stops_writing_and_keeps_the_file_readable(tmp_path, monkeypatch):
     path = tmp_path / "r.h5"
     w = io.RunWriter(path, "x = 1", 1, np.ones(8), np.ones(8))
