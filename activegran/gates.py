@@ -16,6 +16,7 @@ chose this form, a :class:`FormWatch` times its launches against those of the ``
 form (the same numbers bit for bit) and launches whichever is faster now.
 """
 
+import collections
 import os
 import time
 
@@ -118,13 +119,23 @@ class Gates:
 
 class FormWatch:
     """Which form an ``auto`` engine on the CPU launches: its ``grains`` launches (the gates)
-    or ``systems`` launches (one thread a system, no gates), whichever took the least time a
-    step when last timed.  The forms give the same numbers bit for bit, so switching between
-    launches changes no result; it only follows the machine (the gates are fast with a core
-    a task, and slow by a time slice a gate when other work takes the cores).
+    or ``systems`` launches (one thread a system, no gates).  The forms give the same numbers
+    bit for bit, so switching between launches changes no result; it only follows the machine
+    (the gates are fast with a core a task, and slow by a time slice a gate when other work
+    takes the cores).
 
-    The first two launches of each form (the first compiles) are probes of at most
-    :data:`PROBE_STEPS` steps.  Then, after at least :data:`PROBE_EVERY` launches of the
+    It begins with the gates (auto's choice for this size), leaves them when they take
+    :data:`LEAVE` times as long a step as one thread a system, and comes back as soon as they
+    are faster again; each time a step is the least of the form's last :data:`KEEP` timed
+    launches.  A stall only ever adds time: on a VM a launch of the gates after the second
+    core has idled can wait ~16 ms for it to wake, and the least of a few launches does not
+    count that; other work on the cores slows every launch, and switches the form after KEEP
+    of them.  On an idle machine the forms are within LEAVE of each other (the gates 1.5-1.8x
+    faster at N >= 1000, and the one thread faster for a while where a fresh shear rebuilds
+    the lists often), so the noise of the machine does not flip the choice.
+
+    The first :data:`FIRST` + 1 launches of each form (the first compiles) are probes of at
+    most :data:`PROBE_STEPS` steps.  Then, after at least :data:`PROBE_EVERY` launches of the
     chosen form, and once these took at least 1/:data:`PROBE_SHARE` times what a probe of the
     other form should cost (so probes take at most that share of the time, however slow the
     other form is now), a probe times the other form again: the choice comes back when the
@@ -133,23 +144,30 @@ class FormWatch:
     PROBE_EVERY = 50
     PROBE_STEPS = 32
     PROBE_SHARE = 0.02
+    KEEP = 5
+    FIRST = 3
+    LEAVE = 2.0
     FORMS = ("grains", "systems")
 
     def __init__(self, clock=time.perf_counter):
         self.clock = clock
-        self.cost = dict.fromkeys(self.FORMS)    # seconds a step, last timed (None: not yet)
+        self.cost = dict.fromkeys(self.FORMS)    # seconds a step, the least (None: not yet)
+        self.timed = {f: collections.deque(maxlen=self.KEEP) for f in self.FORMS}
         self.compiled = set()
         self.steps = dict.fromkeys(self.FORMS, 0)
+        self.current = self.FORMS[0]
         self.launches = 0    # of the chosen form since the last probe, and their seconds
         self.elapsed = 0.0
 
     def plan(self):
         """``(form, most)``: the form of the next launch and the most steps it should take
         (``None``: a launch as long as the form's own)."""
-        for form in self.FORMS:
-            if self.cost[form] is None:   # not timed yet (its first launch compiles)
+        for form in self.FORMS:   # first timed FIRST times (after a launch that compiles)
+            if len(self.timed[form]) < self.FIRST:
                 return form, self.PROBE_STEPS
         best = self.choice()
+        if best != self.current:
+            self.current, self.launches, self.elapsed = best, 0, 0.0
         other = next(f for f in self.FORMS if f != best)
         if (self.launches >= self.PROBE_EVERY
                 and self.elapsed * self.PROBE_SHARE >= self.cost[other] * self.PROBE_STEPS):
@@ -158,8 +176,12 @@ class FormWatch:
         return best, None
 
     def choice(self) -> str:
-        """The form that took the least time a step when last timed."""
-        return min(self.FORMS, key=lambda f: self.cost[f])
+        """The form to launch: the gates, unless they took :data:`LEAVE` times as long a step
+        as one thread a system, or have not been faster since."""
+        gates, one = self.cost["grains"], self.cost["systems"]
+        if self.current == "grains":
+            return "systems" if gates > self.LEAVE * one else "grains"
+        return "grains" if gates < one else "systems"
 
     def time(self, form, launch, steps):
         """Run ``launch(steps)`` as a launch of ``form``, timed (ti.sync, then the clock)."""
@@ -171,7 +193,8 @@ class FormWatch:
         if form not in self.compiled:   # its compile: time the next one
             self.compiled.add(form)
             return
-        if None not in self.cost.values() and form == self.choice():
+        if None not in self.cost.values() and form == self.current:
             self.launches += 1
             self.elapsed += seconds
-        self.cost[form] = seconds / steps
+        self.timed[form].append(seconds / steps)
+        self.cost[form] = min(self.timed[form])

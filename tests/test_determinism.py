@@ -144,7 +144,7 @@ def test_the_form_watch_launches_the_faster_form_and_comes_back(monkeypatch):
     """auto's FormWatch (an engine whose auto chose the gates on the CPU): on a machine whose
     other work holds the gates up (a step 100x dearer) it launches one thread a system, with at
     most PROBE_SHARE of the time in probes of the gates; when the cores are free again it goes
-    back to the gates."""
+    back to the gates; one stalled launch does not switch it."""
     from activegran import gates
 
     machine = _Machine(grains=7e-3, systems=70e-6)     # the cores busy: a gate waits a slice
@@ -158,7 +158,12 @@ def test_the_form_watch_launches_the_faster_form_and_comes_back(monkeypatch):
     assert watch.steps["systems"] - start[0]["systems"] > 390_000
     assert 0 < grains * 7e-3 <= 1.5 * gates.FormWatch.PROBE_SHARE * (machine.now - start[1])
     machine.cost["grains"] = 40e-6                     # free again: the gates are faster
-    before = watch.steps["grains"]
-    _watch_run(watch, machine, 400_000)
+    before = watch.steps["grains"]                     # (once most of KEEP probes say so)
+    _watch_run(watch, machine, 1_000_000)
     assert watch.choice() == "grains"
-    assert watch.steps["grains"] - before > 200_000
+    assert watch.steps["grains"] - before > 400_000
+    machine.cost["grains"] = 5e-3                      # one launch stalled: no switch
+    _watch_run(watch, machine, 256)
+    machine.cost["grains"] = 40e-6
+    _watch_run(watch, machine, 256)
+    assert watch.choice() == "grains"
