@@ -975,6 +975,10 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--json", help="also write all results to this JSON file")
     p.add_argument("--table", nargs="+", metavar="JSON",
                    help="print the --physics comparison of saved --json files as markdown, and stop")
+    p.add_argument("--seeds", nargs="+", metavar="JSON",
+                   help="print the run-to-run comparison of saved --json files of one case "
+                        "(several --seed): each code's mean over the runs with its standard "
+                        "error, as markdown, and stop")
     p.add_argument("--worker", help=argparse.SUPPRESS)
     p.add_argument("--lammps-driver", help=argparse.SUPPRESS)
     return p
@@ -1008,6 +1012,9 @@ def main(argv=None) -> int:
         return 0
     if args.table:
         print_tables(args.table)
+        return 0
+    if args.seeds:
+        print(seed_table([_saved(path, "--seeds") for path in args.seeds]))
         return 0
     from activegran import units
 
@@ -1146,16 +1153,61 @@ def physics(args, cfg, d, over, workdir, log) -> dict:
                 inertial_number=cfg.flow.inertial_number, particles=cfg.system.particles)
 
 
+def _saved(path: str, option: str) -> dict:
+    """A saved ``--json`` file with ``--physics`` results."""
+    try:
+        res = json.loads(Path(path).read_text())
+    except (OSError, ValueError) as exc:
+        raise CompareError(f"{option} {path}: {exc}") from None
+    if not (res.get("physics") or {}).get("activegran"):
+        raise CompareError(f"{option} {path}: no --physics results in it")
+    return res
+
+
+# --seeds: the quantities compared across runs (angles left out: their means are circular)
+SEED_QUANTITIES = (("mu", "mu"), ("phi", "phi"), ("Z", "coordination"),
+                   ("zeta", "sliding_fraction"), ("delta_Z", "delta_z"),
+                   ("delta_sigma", "delta_sigma"), ("sigma_yy/P", "sigma_yy"),
+                   ("amp_ex", "amp_ex"), ("amp_ev", "amp_ev"))
+
+
+def seed_table(results: list[dict]) -> str:
+    """``--seeds``: several runs of one case (I, A, N, strain; different packings) per code:
+    each run's value, each code's mean with its standard error (the runs' standard deviation
+    over sqrt(n): the spread the runs show, whatever the block errors of one run say), the
+    difference of the means and that in units of the combined standard error."""
+    if len(results) < 2:
+        raise CompareError("--seeds needs at least two saved runs of the same case")
+    case = {(r.get("inertial_number"), r["physics"].get("activity"), r.get("particles"),
+             r["physics"].get("strain")) for r in results}
+    if len(case) > 1:
+        raise CompareError(f"--seeds: the runs are not of one case (I, A, N, strain): {sorted(case)}")
+    n = len(results)
+    lines = [f"{n} runs of I = {results[0].get('inertial_number')}, A = "
+             f"{results[0]['physics'].get('activity')}, N = {results[0].get('particles')}",
+             "",
+             "| quantity | activegran runs | mean ± s.e. | LAMMPS runs | mean ± s.e. | "
+             "LAMMPS - activegran | / combined s.e. |",
+             "|---|---|---|---|---|---|---|"]
+    for label, key in SEED_QUANTITIES:
+        cells, stats_ = [], []
+        for code in ("activegran", "lammps"):
+            v = np.array([r["physics"][code].get(key, np.nan) for r in results], dtype=float)
+            mean, se = float(v.mean()), float(v.std(ddof=1) / math.sqrt(n))
+            cells += [", ".join(f"{x:.4f}" for x in v), f"{mean:.4f} ± {se:.4f}"]
+            stats_.append((mean, se))
+        (a, ea), (b, eb) = stats_
+        comb = math.hypot(ea, eb)
+        sig = (b - a) / comb if comb > 0 else np.nan
+        lines.append(f"| {label} | {' | '.join(cells)} | {b - a:+.4f} | {sig:+.2f} |")
+    return "\n".join(lines)
+
+
 def print_tables(paths: list[str]):
     """``--table``: the comparison of saved ``--json`` files again, as markdown."""
     for path in paths:
-        try:
-            res = json.loads(Path(path).read_text())
-        except (OSError, ValueError) as exc:
-            raise CompareError(f"--table {path}: {exc}") from None
-        ph = res.get("physics") or {}
-        if not ph.get("activegran"):
-            raise CompareError(f"--table {path}: no --physics results in it")
+        res = _saved(path, "--table")
+        ph = res["physics"]
         print(f"\n{path}: I = {res.get('inertial_number')}, A = {ph.get('activity')}, "
               f"N = {res.get('particles')}, strain {ph.get('strain')} (after {ph.get('transient')}), "
               f"samples {ph['activegran']['samples']} / {ph['lammps']['samples']}\n")
