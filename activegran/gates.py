@@ -11,9 +11,9 @@ into an atomic (a compare-and-swap loop for a float).
 
 The gates spin: each task needs a core of its own.  On a machine whose cores are busy with
 other work, a task that loses its core holds the others at the next gate for a time slice (a
-step of 1000 grains then took 4 ms instead of 0.07).  So where ``engine.parallel = "auto"``
-chose this form, a :class:`FormWatch` times its launches against those of the ``systems``
-form (the same numbers bit for bit) and launches whichever is faster now.
+step of 1000 grains then took 6-7 ms instead of 0.03-0.07).  So where
+``engine.parallel = "auto"`` chose this form, a :class:`FormWatch` times its launches against
+those of the ``systems`` form (the same numbers bit for bit) and launches the faster.
 """
 
 import collections
