@@ -158,7 +158,7 @@ def test_the_form_watch_launches_the_faster_form_and_comes_back(monkeypatch):
     assert watch.steps["systems"] - start[0]["systems"] > 390_000
     assert 0 < grains * 7e-3 <= 1.5 * gates.FormWatch.PROBE_SHARE * (machine.now - start[1])
     machine.cost["grains"] = 40e-6                     # free again: the gates are faster
-    before = watch.steps["grains"]                     # (once most of KEEP probes say so)
+    before = watch.steps["grains"]                     # (seen at the next probe of the gates)
     _watch_run(watch, machine, 1_000_000)
     assert watch.choice() == "grains"
     assert watch.steps["grains"] - before > 400_000
