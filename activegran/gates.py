@@ -151,7 +151,6 @@ class FormWatch:
 
     def __init__(self, clock=time.perf_counter):
         self.clock = clock
-        self.cost = dict.fromkeys(self.FORMS)    # seconds a step, the least (None: not yet)
         self.timed = {f: collections.deque(maxlen=self.KEEP) for f in self.FORMS}
         self.compiled = set()
         self.steps = dict.fromkeys(self.FORMS, 0)
@@ -175,10 +174,16 @@ class FormWatch:
             return other, self.PROBE_STEPS
         return best, None
 
+    @property
+    def cost(self) -> dict:
+        """Each form's seconds a step: the least of its last KEEP timed launches (None: none)."""
+        return {f: min(t) if t else None for f, t in self.timed.items()}
+
     def choice(self) -> str:
         """The form to launch: the gates, unless they took :data:`LEAVE` times as long a step
         as one thread a system, or have not been faster since."""
-        gates, one = self.cost["grains"], self.cost["systems"]
+        cost = self.cost
+        gates, one = cost["grains"], cost["systems"]
         if self.current == "grains":
             return "systems" if gates > self.LEAVE * one else "grains"
         return "grains" if gates < one else "systems"
@@ -193,8 +198,7 @@ class FormWatch:
         if form not in self.compiled:   # its compile: time the next one
             self.compiled.add(form)
             return
-        if None not in self.cost.values() and form == self.current:
+        if all(self.timed.values()) and form == self.current:
             self.launches += 1
             self.elapsed += seconds
         self.timed[form].append(seconds / steps)
-        self.cost[form] = min(self.timed[form])
