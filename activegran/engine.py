@@ -136,12 +136,13 @@ class Engine(Phases):
         # interrupted, and Ctrl-C waits for it
         per_thread = {"systems": -(-self.B // max(1, self.threads)) * self.N,
                       "grains": self.share_grains}
+        most = {f: max(1, min(STEPS_PER_LAUNCH, GRAINS_PER_LAUNCH // p))
+                for f, p in per_thread.items()}
         launches = {"systems": self._advance_systems, "grains": self._advance_together}
         while steps > 0:
             form, cap = (self.watch.plan() if self.watch is not None
                          else (self.parallel, None))
-            n = min(steps, max(1, min(STEPS_PER_LAUNCH, GRAINS_PER_LAUNCH // per_thread[form],
-                                      cap or STEPS_PER_LAUNCH)))
+            n = min(steps, most[form], cap or most[form])
             if self.watch is not None:
                 self.watch.time(form, launches[form], n)
             else:
