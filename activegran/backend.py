@@ -9,6 +9,8 @@ from __future__ import annotations
 
 import os
 
+from .config import PRECISIONS  # engine.precision
+
 _STATE: dict = {}
 
 ARCHES = ("cpu", "cuda")
@@ -18,14 +20,21 @@ class BackendError(RuntimeError):
     """Taichi could not be started as asked."""
 
 
-def init(arch: str = "cpu", threads: int | None = None, debug: bool = False):
+def init(arch: str = "cpu", threads: int | None = None, debug: bool = False,
+         precision: str = "float64"):
     """Initialise Taichi once per process and return the ``taichi`` module.
 
     arch: ``"cpu"`` (default, always available) or ``"cuda"``.
     threads: CPU threads (default: all cores; ``ACTIVEGRAN_THREADS`` overrides).
+    precision: ``"float64"`` (default) or ``"float32"``, Taichi's default float type: that of
+    every literal and of the grains' physics fields (:func:`real`); positions and boxes are
+    float64 whatever it is.
     """
     if arch not in ARCHES:
         raise BackendError(f"unknown arch {arch!r}: choose one of {', '.join(ARCHES)}")
+    if precision not in PRECISIONS:
+        raise BackendError(f"unknown precision {precision!r}: choose one of "
+                           f"{', '.join(PRECISIONS)}")
     if threads is None and os.environ.get("ACTIVEGRAN_THREADS"):
         threads = int(os.environ["ACTIVEGRAN_THREADS"])
     if _STATE:
@@ -33,6 +42,11 @@ def init(arch: str = "cpu", threads: int | None = None, debug: bool = False):
             raise BackendError(
                 f"Taichi already runs on {_STATE['arch']} in this process; "
                 f"start a new process to use {arch}"
+            )
+        if _STATE["precision"] != precision:
+            raise BackendError(
+                f"Taichi already runs in {_STATE['precision']} in this process; "
+                f"start a new process to use engine.precision = {precision}"
             )
         return _STATE["ti"]
     os.environ.setdefault("TI_LOG_LEVEL", "warn")
@@ -45,7 +59,8 @@ def init(arch: str = "cpu", threads: int | None = None, debug: bool = False):
     # (seen here as segfaults inside Taichi when sweeps, tests and runs overlap), so it is
     # never cleaned automatically; ACTIVEGRAN_CACHE_DIR gives a process a cache of its own
     # and ACTIVEGRAN_OFFLINE_CACHE=0 turns it off.
-    kwargs = dict(default_fp=ti.f64, default_ip=ti.i32, debug=debug,
+    fp = ti.f32 if precision == "float32" else ti.f64
+    kwargs = dict(default_fp=fp, default_ip=ti.i32, debug=debug,
                   offline_cache=os.environ.get("ACTIVEGRAN_OFFLINE_CACHE", "1") != "0",
                   offline_cache_cleaning_policy="never",
                   kernel_profiler=bool(os.environ.get("ACTIVEGRAN_PROFILE")))
@@ -64,7 +79,7 @@ def init(arch: str = "cpu", threads: int | None = None, debug: bool = False):
         ti.init(arch=ti.cuda, **kwargs)
         if ti.lang.impl.current_cfg().arch != ti.cuda:
             raise BackendError("CUDA was asked for but Taichi found no CUDA device: use --arch cpu")
-    _STATE.update(arch=arch, threads=threads, ti=ti)
+    _STATE.update(arch=arch, threads=threads, precision=precision, ti=ti)
     return ti
 
 
@@ -80,10 +95,10 @@ def restart(threads: int | None = None):
     Engine made before is invalid afterwards."""
     if not _STATE:
         return init(threads=threads)
-    arch = _STATE["arch"]
+    arch, precision = _STATE["arch"], _STATE["precision"]
     _STATE["ti"].reset()
     _STATE.clear()
-    return init(arch=arch, threads=threads)
+    return init(arch=arch, threads=threads, precision=precision)
 
 
 def cpu_threads() -> int:
@@ -96,3 +111,15 @@ def cpu_threads() -> int:
 def current_arch() -> str | None:
     """The architecture Taichi was started on, or None before :func:`init`."""
     return _STATE.get("arch")
+
+
+def current_precision() -> str:
+    """The precision Taichi was started with (``"float64"`` before :func:`init`)."""
+    return _STATE.get("precision", "float64")
+
+
+def real():
+    """The Taichi type of the grains' physics: ``ti.f64`` or ``ti.f32`` (``engine.precision``);
+    positions, boxes, clocks and sums are ``ti.f64`` in both."""
+    ti = ensure()
+    return ti.f32 if current_precision() == "float32" else ti.f64

@@ -119,6 +119,8 @@ class RunSection:
 
 # engine.parallel: how the threads share a batch (engine.choose_parallel)
 PARALLEL = ("auto", "systems", "grains")
+# engine.precision (backend.PRECISIONS)
+PRECISIONS = ("float64", "float32")
 
 
 @dataclass(frozen=True)
@@ -127,6 +129,9 @@ class EngineSection:
 
     arch: str = _p("cpu", choices=("cpu", "cuda"))
     threads: int = _p(0, lo=0, hi=4096, doc="CPU threads (0 = all)")
+    precision: str = _p("float64", choices=PRECISIONS,
+                        doc="float type of the grains' physics (positions and boxes stay "
+                            "float64; docs/performance.md)")
     parallel: str = _p("auto", choices=PARALLEL,
                        doc="how threads share a batch: whole systems each, or the grains of "
                            "every system (auto: by batch and system size, then by timing both "

@@ -11,21 +11,9 @@ into the tangent plane that preserves its magnitude as the contact rotates.
 
 import taichi as ti
 
-
-@ti.dataclass
-class ContactLaw:
-    """Contact constants: k_n, k_t [P], Coulomb mu_p, damping ratio b = beta/w0."""
-
-    normal_stiffness: ti.f64
-    tangential_stiffness: ti.f64
-    friction: ti.f64
-    damping_ratio: ti.f64
-    tangential_compliance: ti.f64  # 1/k_t (0 when k_t = 0)
-
-
-# the law's settable constants, in the order an engine stores them (one f64 field: changing
-# them needs no recompile), the last the share of the overlap taken off the torque lever
-# arms; LEVER_ARMS: contact.lever_arm -> that share
+# the law's settable constants, in the order an engine stores them (one field of the engine's
+# precision: changing them needs no recompile), the last the share of the overlap taken off
+# the torque lever arms; LEVER_ARMS: contact.lever_arm -> that share
 LAW_CONSTANTS = ("normal_stiffness", "tangential_stiffness", "friction", "damping_ratio",
                  "arm_overlap_share")
 LEVER_ARMS = {"contact_point": 1.0, "radius": 0.0}
@@ -43,16 +31,18 @@ _AT = {name: k for k, name in enumerate(LAW_CONSTANTS)}
 
 @ti.func
 def law_from(values: ti.template()):
-    """The :class:`ContactLaw` of a field holding :data:`LAW_CONSTANTS`."""
+    """The contact constants of a field holding :data:`LAW_CONSTANTS`, as a struct of the
+    field's type (the engine's precision): k_n, k_t [P], Coulomb mu_p, damping ratio
+    b = beta/w0 and the tangential compliance 1/k_t (0 when k_t = 0)."""
     kt = values[ti.static(_AT["tangential_stiffness"])]
-    compliance = 0.0
+    compliance = 0.0   # the engine's precision: Taichi's default float type
     if kt > 0.0:
         compliance = 1.0 / kt
-    return ContactLaw(normal_stiffness=values[ti.static(_AT["normal_stiffness"])],
-                      tangential_stiffness=kt,
-                      friction=values[ti.static(_AT["friction"])],
-                      damping_ratio=values[ti.static(_AT["damping_ratio"])],
-                      tangential_compliance=compliance)
+    return ti.Struct(normal_stiffness=values[ti.static(_AT["normal_stiffness"])],
+                     tangential_stiffness=kt,
+                     friction=values[ti.static(_AT["friction"])],
+                     damping_ratio=values[ti.static(_AT["damping_ratio"])],
+                     tangential_compliance=compliance)
 
 
 @ti.func

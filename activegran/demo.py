@@ -85,7 +85,8 @@ class DemoLoop:
         from activegran import backend
         from activegran.render.raster import SnapshotRenderer
 
-        backend.init(self.config.engine.arch, threads=self.config.engine.threads or None)
+        backend.init(self.config.engine.arch, threads=self.config.engine.threads or None,
+                     precision=self.config.engine.precision)
         self.renderer = SnapshotRenderer(int(width), arrows=arrows)
         self._sim = None
         self._readout = None

@@ -100,6 +100,15 @@ def choose_parallel(parallel: str, systems: int, particles: int, arch=None, thre
     return "grains" if gate_tasks(systems, particles, threads) > systems else "systems"
 
 
+def load(field, array):
+    """Copy a numpy array into a Taichi field, converted to the field's type first (a float32
+    field would otherwise be filled by a kernel compiled for float64 input, which Taichi warns
+    about at each copy)."""
+    from taichi.lang.util import to_numpy_type
+
+    field.from_numpy(np.asarray(array, dtype=to_numpy_type(field.dtype), order="C"))
+
+
 @ti.data_oriented
 class Engine(Phases):
     """``systems`` x ``particles`` grains: the state and phases of :class:`Phases`, the
@@ -274,7 +283,7 @@ class Engine(Phases):
     def add_affine_profile(self, b: ti.i32, rate: ti.f64):
         """u_x += gamma_dot y (shear starts from the affine profile)."""
         for i in range(self.N):
-            self.u[b, i][0] += rate * self.x[b, i][1]
+            self.u[b, i][0] += ti.cast(rate * self.x[b, i][1], self.real)
 
     @ti.kernel
     def start_clock(self, b: ti.i32):
@@ -321,7 +330,7 @@ class Engine(Phases):
             if a.shape != shape:
                 raise ValueError(f"checkpoint field {k} has shape {a.shape}, the engine "
                                  f"{shape}: not a checkpoint of this batch")
-            f.from_numpy(a)
+            load(f, a)
 
     def elastic_energy(self) -> np.ndarray:
         return self.obs_partial.to_numpy()[:, :, 0].sum(axis=1)

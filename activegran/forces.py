@@ -34,16 +34,17 @@ class ForcePhase:
             self.neighbours.build(b, i)
         if self.running[b]:
             nl = self.neighbours
-            dt = self.time_step[None]
+            f64, real = ti.f64, self.real
+            dt = ti.cast(self.time_step[None], real)
             rate = self.shear_rate[b]
-            image_velocity = rate * self.ly[b]
-            fa = self.force_now[b]
+            image_velocity = ti.cast(rate * self.ly[b], real)
+            fa = ti.cast(self.force_now[b], real)
             law = law_from(self.law_constants)
             step_dt = 0.0
             if ti.static(advance):
                 step_dt = dt
-            ovl = 0.0
-            acc = ti.Vector.zero(ti.f64, self.nraw)
+            ovl = ti.cast(0.0, f64)
+            acc = ti.Vector.zero(f64, self.nraw)
             for i in range(blk * self.BS, ti.min((blk + 1) * self.BS, self.N)):
                 ri = self.x[b, i]
                 ui, pi, wi = self._velocities(b, i, advance)
@@ -75,19 +76,20 @@ class ForcePhase:
                                         fij[1] * dr[0], fij[1] * dr[1]])
                         z += 1
                         sl += sliding
-                        ovl = ti.max(ovl, overlap)
+                        ovl = ti.max(ovl, ti.cast(overlap, f64))
                         if ti.static(advance):
                             nl.xi[b, i, k] = xi
                     elif xi != 0.0:  # the contact has ended: its history goes
                         nl.xi[b, i, k] = 0.0
-                va = ti.Vector.zero(ti.f64, 8)   # e^a r^b: unwrapped r, r since the start
+                va = ti.Vector.zero(f64, 8)   # e^a r^b: unwrapped r, r since the start
                 if fa != 0.0:
                     e = self.axis[b, i]
                     f += fa * e
+                    ed = ti.cast(e, f64)
                     r = self.unwrapped(b, i, ri)
                     q = r - self.x_start[b, i]
-                    va = ti.Vector([e[0] * r[0], e[0] * r[1], e[1] * r[0], e[1] * r[1],
-                                    e[0] * q[0], e[0] * q[1], e[1] * q[0], e[1] * q[1]])
+                    va = ti.Vector([ed[0] * r[0], ed[0] * r[1], ed[1] * r[0], ed[1] * r[1],
+                                    ed[0] * q[0], ed[0] * q[1], ed[1] * q[0], ed[1] * q[1]])
                 self.force[b, i] = f
                 self.torque[b, i] = tq
                 if ti.static(advance):
@@ -99,13 +101,15 @@ class ForcePhase:
                 if z > 0:
                     zeta = sl / z
                 self.delta_z[b, i] = 3.0 + zeta - z
-                # non-affine-frame velocity w = u - gamma_dot y x (v_cm removed in phase 7)
-                w = self.u[b, i]
+                # non-affine-frame velocity w = u - gamma_dot y x (v_cm removed in phase 7);
+                # the sums in f64 whatever the precision
+                w = ti.cast(self.u[b, i], f64)
                 w[0] -= rate * ri[1]
+                m, sd = ti.cast(mi, f64), ti.cast(s, f64)
                 acc += ti.Vector([
-                    s[0], s[1], s[2], s[3], ti.cast(z, ti.f64), ti.cast(sl, ti.f64),
-                    mi * w[0], mi * w[1], mi * w[0] * w[0], mi * w[0] * w[1], mi * w[1] * w[1],
-                    self.inertia[b, i] * self.omega[b, i] ** 2,
+                    sd[0], sd[1], sd[2], sd[3], ti.cast(z, f64), ti.cast(sl, f64),
+                    m * w[0], m * w[1], m * w[0] * w[0], m * w[0] * w[1], m * w[1] * w[1],
+                    ti.cast(self.inertia[b, i] * self.omega[b, i] ** 2, f64),
                     va[0], va[1], va[2], va[3], va[4], va[5], va[6], va[7],
                 ])
             for q in ti.static(range(self.nraw)):

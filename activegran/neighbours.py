@@ -55,19 +55,19 @@ class NeighbourList:
             if size > 2**31 - 1:
                 raise ValueError(f"{what} = {size:.3g} is above 2^31 - 1 (Taichi fields have 32-bit "
                                  f"indices): run fewer systems per batch or fewer grains")
-        f64, i32, i8 = ti.f64, ti.i32, ti.i8
-        self.disp = ti.Vector.field(2, f64, shape=(B, N))     # since the last build
+        f64, i32, i8, real = ti.f64, ti.i32, ti.i8, engine.real
+        self.disp = ti.Vector.field(2, real, shape=(B, N))    # since the last build
         # one row per grain: partners, the image of each (r_ij = r_i - r_j - k (offset, L_y)
         # - m (L_x, 0)) and the tangential history; *_new: the row being built
         self.nb = ti.field(i32, shape=(B, N, self.C))
         self.nb_n = ti.field(i32, shape=(B, N))
-        self.xi = ti.field(f64, shape=(B, N, self.C))
+        self.xi = ti.field(real, shape=(B, N, self.C))
         self.nb_new = ti.field(i32, shape=(B, N, self.C))
         self.nb_k = ti.field(i8, shape=(B, N, self.C))
         self.nb_m = ti.field(i8, shape=(B, N, self.C))
         self.nb_k_new = ti.field(i8, shape=(B, N, self.C))
         self.nb_m_new = ti.field(i8, shape=(B, N, self.C))
-        self.xi_new = ti.field(f64, shape=(B, N, self.C))
+        self.xi_new = ti.field(real, shape=(B, N, self.C))
         self.cell_n = ti.field(i32, shape=(B, self.cells))
         self.cell_p = ti.field(i32, shape=(B, self.cells, self.cell_cap))
         self.need_rebuild = per_system(i32)
@@ -89,7 +89,7 @@ class NeighbourList:
     def moved(self, b, i, d):
         """Grain i of system b has moved by d (non-affine) since the last build in total."""
         self.disp[b, i] = d
-        d2 = d.norm_sqr()
+        d2 = ti.cast(d.norm_sqr(), ti.f64)
         if d2 > self.max_disp2[b]:
             ti.atomic_max(self.max_disp2[b], d2)
 
@@ -145,7 +145,7 @@ class NeighbourList:
         if self.need_rebuild[b]:
             old = e.x[b, i]
             r, k = self._geo.wrap(old, e.lx[b], e.ly[b], e.offset[b])
-            jump = ti.Vector([k * e.shear_rate[b] * e.ly[b], 0.0])
+            jump = ti.cast(ti.Vector([k * e.shear_rate[b] * e.ly[b], 0.0]), e.real)
             e.x[b, i] = r
             # the same unwrapped position: x lost k a_2 + m a_1 - k n L_x (offset = D - n L_x)
             m = ti.round((old[0] - k * e.offset[b] - r[0]) / e.lx[b])
@@ -197,7 +197,7 @@ class NeighbourList:
         kk = ti.cast(self.nb_k[b, i, k], ti.f64)
         mm = ti.cast(self.nb_m[b, i, k], ti.f64)
         dr = self._geo.image_displacement(ri, e.x[b, j], kk, mm, e.lx[b], e.ly[b], e.offset[b])
-        return j, dr, kk
+        return j, ti.cast(dr, e.real), ti.cast(kk, e.real)
 
     @ti.func
     def build(self, b, i):

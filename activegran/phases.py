@@ -9,6 +9,7 @@ neighbour-list phases 3-5 in :mod:`activegran.neighbours`, the pair law in
 
 from types import SimpleNamespace
 
+import numpy as np
 import taichi as ti
 
 from . import backend
@@ -88,10 +89,14 @@ class Phases(ForcePhase, Gates):
         self.chunk_grains = loop_chunk(B * N, self.threads)
         self.chunk_blocks = loop_chunk(B * self.NB, self.threads, self.BS)
         self.setup_gates(B, N)
-        self.dt = float(params.time_step)
+        self.real = backend.real()   # engine.precision
+        # in float32 the step is a float32 number, so that the grains' drift and the box's
+        # clocks advance by the same dt
+        self.dt = float(np.float32(params.time_step) if self.real == ti.f32
+                        else params.time_step)
         self.pressure = float(params.pressure)
         # contact constants and time step live in fields: changing them needs no recompile
-        self.law_constants = ti.field(ti.f64, shape=len(LAW_CONSTANTS))
+        self.law_constants = ti.field(self.real, shape=len(LAW_CONSTANTS))
         self.time_step = ti.field(ti.f64, shape=())
         self.nbins = int(params.histogram_bins)
         self.nq, self.nraw = NQ, NRAW
@@ -113,29 +118,31 @@ class Phases(ForcePhase, Gates):
         return f
 
     def _allocate(self, B, N):
-        f64, i32 = ti.f64, ti.i32
+        # positions, angles, boxes, clocks, controls and sums: f64; the grains' physics
+        # (velocities, forces, spins, axes, sizes, contact histories): the engine's precision
+        f64, i32, real = ti.f64, ti.i32, self.real
         # per-grain state; what a grain's partners read sits together (one AOS record)
         self.x = ti.Vector.field(2, f64)
-        self.uh = ti.Vector.field(2, f64)      # half-step velocity
-        self.up = ti.Vector.field(2, f64)      # predicted full-step velocity (damping)
-        self.omegah = ti.field(f64)
-        self.diameter = ti.field(f64)
-        self.mass = ti.field(f64)
+        self.uh = ti.Vector.field(2, real)      # half-step velocity
+        self.up = ti.Vector.field(2, real)      # predicted full-step velocity (damping)
+        self.omegah = ti.field(real)
+        self.diameter = ti.field(real)
+        self.mass = ti.field(real)
         ti.root.dense(ti.ij, (B, N)).place(self.x, self.uh, self.up, self.omegah,
                                           self.diameter, self.mass)
-        self.u = ti.Vector.field(2, f64, shape=(B, N))        # velocity at integer steps
+        self.u = ti.Vector.field(2, real, shape=(B, N))       # velocity at integer steps
         self.theta = ti.field(f64, shape=(B, N))
         # the body axis e_i = (cos theta_i, sin theta_i), turned with theta every step of an
         # active system (its active force reads it: no trigonometry a step); set from theta
         # by refresh(), which the start of the shear calls
-        self.axis = ti.Vector.field(2, f64, shape=(B, N))
-        self.omega = ti.field(f64, shape=(B, N))
-        self.force = ti.Vector.field(2, f64, shape=(B, N))    # contacts + active
-        self.torque = ti.field(f64, shape=(B, N))
-        self.inertia = ti.field(f64, shape=(B, N))
+        self.axis = ti.Vector.field(2, real, shape=(B, N))
+        self.omega = ti.field(real, shape=(B, N))
+        self.force = ti.Vector.field(2, real, shape=(B, N))   # contacts + active
+        self.torque = ti.field(real, shape=(B, N))
+        self.inertia = ti.field(real, shape=(B, N))
         self.contacts = ti.field(i32, shape=(B, N))           # Z_i
         self.sliding = ti.field(i32, shape=(B, N))            # sliding contacts of i
-        self.delta_z = ti.field(f64, shape=(B, N))            # 3 + zeta_i - Z_i
+        self.delta_z = ti.field(real, shape=(B, N))           # 3 + zeta_i - Z_i
         # unwrapped position x + n_x a_1 + n_y a_2 on the image lattice a_1 = (L_x, 0),
         # a_2 = (D, L_y) that moves with the flow (D: the offset, unwrapped): the image
         # counts (n_x, n_y), and the unwrapped position when the shear began
@@ -218,7 +225,7 @@ class Phases(ForcePhase, Gates):
     def _set_axis(self, b, i):
         """e_i = (cos theta_i, sin theta_i)."""
         th = self.theta[b, i]
-        self.axis[b, i] = ti.Vector([ti.cos(th), ti.sin(th)])
+        self.axis[b, i] = ti.cast(ti.Vector([ti.cos(th), ti.sin(th)]), self.real)
 
     @ti.func
     def _set_axes(self):
@@ -297,7 +304,7 @@ class Phases(ForcePhase, Gates):
             else:
                 self.drift[b] = self.drift[b] + dt * vcm
             # barostat: d ln L/dt = (s - P)/(K T_b), integrated exactly over dt
-            sx, sy = 1.0, 1.0
+            sx, sy = ti.cast(1.0, ti.f64), ti.cast(1.0, ti.f64)
             if self.baro_coef[b] > 0.0:
                 if self.mode[b] == MODE_SHEAR:
                     s = self.inst[b, Q.sigma_yy]
@@ -335,15 +342,17 @@ class Phases(ForcePhase, Gates):
         wrap, with its Lees-Edwards velocity jump, happens at the next build (phase 4).
         """
         if self.running[b]:
-            dt = self.time_step[None]
+            real = self.real
+            dt = ti.cast(self.time_step[None], real)
             sc = self.scale[b]
             inv_m = 1.0 / self.mass[b, i]
-            u = self.u[b, i] - self.loco_v[b] + 0.5 * dt * self.force[b, i] * inv_m
+            u = (self.u[b, i] - ti.cast(self.loco_v[b], real)
+                 + 0.5 * dt * self.force[b, i] * inv_m)
             w = self.omega[b, i] + 0.5 * dt * self.torque[b, i] / self.inertia[b, i]
             p = self.x[b, i] + dt * u - self.loco_x[b]
             # non-affine displacement since the last build (affine part: phase 3)
             na = u
-            na[0] -= self.shear_rate[b] * self.x[b, i][1]
+            na[0] -= ti.cast(self.shear_rate[b] * self.x[b, i][1], real)
             self.neighbours.moved(b, i, self.neighbours.disp[b, i] + dt * na)
             self.x[b, i] = ti.Vector([p[0] * sc[0], p[1] * sc[1]])
             self.uh[b, i] = u

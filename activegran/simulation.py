@@ -40,7 +40,7 @@ import numpy as np
 from . import backend, checkpoint, geometry, health, observables, operations, units
 from .checkpoint import signals_noted
 from .config import Config, check_batch, from_dict
-from .engine import MODE_COMPRESS, MODE_SHEAR, Engine, EngineParameters
+from .engine import MODE_COMPRESS, MODE_SHEAR, Engine, EngineParameters, load
 from .errors import Interrupted, SimulationError, one_line  # noqa: F401 (API)
 from .frame import Box, Frame
 from .observables import INSTANT
@@ -65,7 +65,8 @@ class Simulation:
         check_batch(configs)
         self.configs = configs
         cfg = configs[0]
-        backend.init(arch=cfg.engine.arch, threads=threads or cfg.engine.threads or None)
+        backend.init(arch=cfg.engine.arch, threads=threads or cfg.engine.threads or None,
+                     precision=cfg.engine.precision)
         self.derived = [units.derive(c) for c in configs]
         self.states = [initial_state(c) for c in configs]
         max_box = (
@@ -105,7 +106,7 @@ class Simulation:
         e = self.engine
         for name in ("x", "u", "theta", "omega", "diameter", "mass", "inertia"):
             arr = np.stack([st[name] for st in self.states])
-            getattr(e, name).from_numpy(arr)
+            load(getattr(e, name), arr)
 
     @property
     def systems(self) -> int:

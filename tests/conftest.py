@@ -9,9 +9,18 @@ os.environ.setdefault("TI_LOG_LEVEL", "warn")
 
 from activegran import backend  # noqa: E402
 
-backend.init(arch="cpu")
+# the engine's precision for this session: float64, or float32 where tests/test_precision.py
+# runs the two-body and conservation tests again in a process of its own
+PRECISION = os.environ.get("ACTIVEGRAN_TEST_PRECISION", "float64")
+backend.init(arch="cpu", precision=PRECISION)
 
-from activegran.engine import MODE_SHEAR, Engine, EngineParameters  # noqa: E402
+
+def tol(float64, float32):
+    """A tolerance of a check of the engine's numbers: the first in float64, the second (set
+    by the rounding of float32 numbers) in float32."""
+    return float32 if PRECISION == "float32" else float64
+
+from activegran.engine import MODE_SHEAR, Engine, EngineParameters, load  # noqa: E402
 from activegran.units import standard_damping_ratio  # noqa: E402
 
 
@@ -39,7 +48,7 @@ def make_engine(x, u, diameter, box, *, shear_rate=0.0, stiffness=1e4, restituti
                   omega=np.zeros(n) if omega is None else np.asarray(omega, float),
                   theta=np.zeros(n) if theta is None else np.asarray(theta, float))
     for name, arr in fields.items():
-        getattr(e, name).from_numpy(np.stack([arr] * systems))
+        load(getattr(e, name), np.stack([arr] * systems))
     for b in range(systems):
         e.set_box(b, box[0], box[1], offset)
         e.set_system(b, mode=MODE_SHEAR, running=1, shear_rate=shear_rate, force_target=force,

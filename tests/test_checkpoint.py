@@ -10,12 +10,14 @@ import pytest
 from activegran import checkpoint, io
 from activegran.config import load
 from activegran.simulation import Interrupted, Simulation
+from tests.conftest import PRECISION
 
 SMALL = {
     "system.particles": 40, "preparation.duration": 0.6, "flow.inertial_number": 0.1,
     "flow.activity": 0.4, "run.strain": 0.3, "run.transient_strain": 0.05,
     "run.observable_interval": 0.01, "run.frame_interval": 0.04,
     "run.kymograph_interval": 0.02, "run.error_blocks": 4,
+    "engine.precision": PRECISION,   # tests/test_precision.py runs this file in float32 too
 }
 
 

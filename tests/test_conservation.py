@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from tests.conftest import make_engine
+from tests.conftest import make_engine, tol
 
 
 def dense_gas(n=36, box=7.0, seed=0, speed=0.3):
@@ -54,7 +54,7 @@ def test_momentum_conserved_without_active_force():
         e.advance(100)
         contacts += int(e.contacts.to_numpy().sum())
     p1 = (m * e.u.to_numpy()[0]).sum(axis=0)
-    np.testing.assert_allclose(p1, p0, atol=1e-12)
+    np.testing.assert_allclose(p1, p0, atol=tol(1e-12, 1e-5))
     assert contacts > 20    # the gas really collides (contacts seen at 30 instants)
 
 
@@ -67,5 +67,5 @@ def test_active_force_pushes_centre_of_mass():
         e.step()
     m = np.pi / 4
     expected = 0.5 / m * steps * e.dt * np.array([np.cos(np.pi / 3), np.sin(np.pi / 3)])
-    np.testing.assert_allclose(e.u.to_numpy()[0, 0], expected, rtol=1e-10)
+    np.testing.assert_allclose(e.u.to_numpy()[0, 0], expected, rtol=tol(1e-10, 1e-4))
     assert e.theta.to_numpy()[0, 0] == pytest.approx(np.pi / 3)

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from activegran import units
-from tests.conftest import make_engine
+from tests.conftest import make_engine, tol
 
 BOX = (10.0, 10.0)
 
@@ -35,7 +35,26 @@ def test_head_on_restitution_equals_e(restitution):
     assert measured == pytest.approx(restitution, rel=0.01)
     # and no contact left, momentum conserved exactly
     assert e.contacts.to_numpy().sum() == 0
-    assert abs(u[:, 0].sum()) < 1e-12
+    assert abs(u[:, 0].sum()) < tol(1e-12, 1e-6)
+
+
+def test_a_collision_far_from_the_origin_restitutes_as_at_it():
+    """Positions stay float64 whatever the precision: a head-on collision 9000 d from the
+    centre of a long box (where a float32 position resolves only 5e-4 d, a tenth of the
+    largest overlap) restitutes as the same collision at the centre."""
+    b = units.exact_damping_ratio(0.5)
+    far = 9000.0
+    out = []
+    for x0 in (0.0, far):
+        e = make_engine([[x0 - 0.52, 0.0], [x0 + 0.52, 0.0]], [[0.5, 0.0], [-0.5, 0.0]],
+                        [1.0, 1.0], (2.5 * far, 10.0), restitution=0.5, damping_ratio=b,
+                        dt=10 * FINE, max_box=(2.5 * far, 12.0))
+        for _ in range(int(0.02 / FINE)):
+            e.step()
+        u = e.u.to_numpy()[0]
+        out.append((u[1, 0] - u[0, 0]) / 1.0)
+    assert out[0] == pytest.approx(0.5, rel=0.02)
+    assert out[1] == pytest.approx(out[0], rel=tol(1e-6, 1e-4))
 
 
 def test_standard_calibration_matches_clipped_theory():
@@ -62,7 +81,7 @@ def test_oblique_collision_conserves_angular_momentum():
         spun |= bool(e.contacts.to_numpy().sum())
     assert spun
     after = angular_momentum(e)
-    assert after == pytest.approx(before, rel=1e-9, abs=1e-12)
+    assert after == pytest.approx(before, rel=tol(1e-9, 1e-5), abs=1e-12)
     # friction must have changed the spins
     assert not np.allclose(e.omega.to_numpy()[0], [2.0, -1.0])
 
@@ -80,7 +99,7 @@ def test_sliding_contact_obeys_coulomb():
     t = np.array([-n[1], n[0]])
     fn, ft = f @ n, f @ t
     assert fn > 0
-    assert abs(ft) == pytest.approx(0.4 * fn, rel=1e-9)
+    assert abs(ft) == pytest.approx(0.4 * fn, rel=tol(1e-9, 1e-5))
     assert e.sliding.to_numpy()[0].tolist() == [1, 1]
 
 
@@ -102,6 +121,6 @@ def test_sticking_history_survives_rebuild():
     xr = e.x.to_numpy()[0]
     n = (xr[0] - xr[1]) / np.linalg.norm(xr[0] - xr[1])
     t = np.array([-n[1], n[0]])
-    assert e.force.to_numpy()[0][0] @ t == pytest.approx(f_before[0] @ t, rel=1e-12)
+    assert e.force.to_numpy()[0][0] @ t == pytest.approx(f_before[0] @ t, rel=tol(1e-12, 1e-5))
     # both sides hold the same history
     assert xi_before[0] == xi_before[1]
