@@ -24,18 +24,20 @@ PREPARATION = {"preparation.area_fraction": 0.5, "preparation.duration": 1.0,
                "preparation.relaxation_time": 0.1}
 
 
-def bench_simulation(n, b, arch="cpu", threads=0, parallel="auto"):
+def bench_simulation(n, b, arch="cpu", threads=0, parallel="auto", precision=None):
     """The Simulation of a bench case: B systems of N grains (seeds 1..B), I = 0.1, the bench
     preparation, initial packings on jittered lattices (fast to set up; random sequential
     addition where there are too few grains for a lattice at this area fraction);
-    ``parallel``: engine.parallel."""
-    from . import preparation
+    ``parallel``: engine.parallel; ``precision``: engine.precision (None: the one Taichi runs
+    in)."""
+    from . import backend, preparation
     from .config import load
     from .simulation import Simulation
 
     cfg = load(overrides={
         "system.particles": n, "engine.arch": arch, "engine.threads": threads,
         "engine.parallel": parallel,
+        "engine.precision": precision or backend.current_precision(),
         "flow.inertial_number": 0.1, **PREPARATION,
     })
     configs = [cfg.replace(system__seed=k + 1) for k in range(b)]
@@ -91,7 +93,7 @@ def _case(n, b, steps, arch, threads, parallel="auto", barrier=None):
     return dict(
         particles=n, systems=b, arch=arch, threads=threads or "all", parallel=e.parallel,
         forms=forms,
-        precision="float64",
+        precision=sim.configs[0].engine.precision,
         steps=steps, seconds=round(wall, 4),
         particle_steps_per_s=round(n * b * steps / wall, 1),
         rebuilds_per_step=round(float(e.neighbours.rebuilds.to_numpy().sum() - r0) / (b * steps), 4),
@@ -102,26 +104,27 @@ def _case(n, b, steps, arch, threads, parallel="auto", barrier=None):
     )
 
 
-def _worker(n, b, steps, arch, parallel, barrier, queue):
+def _worker(n, b, steps, arch, parallel, precision, barrier, queue):
     """One of ``--workers`` concurrent single-threaded processes (what a sweep runs)."""
     from . import backend
 
     try:
-        backend.init(arch=arch, threads=1)
+        backend.init(arch=arch, threads=1, precision=precision)
         queue.put(_case(n, b, steps, arch, 1, parallel, barrier))
     except BaseException as exc:   # noqa: BLE001 - reported by the parent
         barrier.abort()
         queue.put(f"{type(exc).__name__}: {exc}")
 
 
-def _concurrent(n, b, steps, arch, workers, parallel="auto") -> dict:
+def _concurrent(n, b, steps, arch, workers, parallel="auto", precision="float64") -> dict:
     """``workers`` processes of one thread, each with B systems, timed over the same window:
     the throughput of a sweep's local executor (one single-threaded worker per core)."""
     import multiprocessing as mp
 
     ctx = mp.get_context("spawn")
     barrier, queue = ctx.Barrier(workers), ctx.Queue()
-    procs = [ctx.Process(target=_worker, args=(n, b, steps, arch, parallel, barrier, queue))
+    procs = [ctx.Process(target=_worker,
+                         args=(n, b, steps, arch, parallel, precision, barrier, queue))
              for _ in range(workers)]
     for p in procs:
         p.start()
@@ -177,7 +180,7 @@ def main(args) -> int:
     for k, threads in enumerate(thread_counts or [0]):
         # one process: Taichi is restarted with the next thread count (fields are rebuilt)
         if k == 0:
-            backend.init(arch=args.arch, threads=threads or None)
+            backend.init(arch=args.arch, threads=threads or None, precision=args.precision)
         else:
             backend.restart(threads=threads or None)
         for n, b in cases:
@@ -188,7 +191,8 @@ def main(args) -> int:
                 print(json.dumps(row), flush=True)
     for workers in worker_counts:
         for b in batches:
-            row = _concurrent(args.batch_n, b, args.steps, args.arch, workers, modes[0])
+            row = _concurrent(args.batch_n, b, args.steps, args.arch, workers, modes[0],
+                              args.precision)
             rows.append(row)
             print(json.dumps(row), flush=True)
     print("\n  workers x threads   N x B          parallel   particle-steps/s   compile [s]",

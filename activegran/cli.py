@@ -11,7 +11,7 @@ import sys
 from pathlib import Path
 
 from . import __version__
-from .config import ConfigError
+from .config import PRECISIONS, ConfigError
 from .errors import joined
 
 
@@ -59,6 +59,8 @@ def _parser() -> argparse.ArgumentParser:
     b.add_argument("--batch-n", type=int, default=1000)
     b.add_argument("--steps", type=int, default=0, help="timed steps (0: about 3 s each)")
     b.add_argument("--arch", choices=("cpu", "cuda"), default="cpu")
+    b.add_argument("--precision", choices=PRECISIONS, default="float64",
+                   help="engine.precision of every case")
     b.add_argument("--threads", default="1,2",
                    help="CPU thread counts, measured one after the other in this process (0: all)")
     b.add_argument("--workers", default="2",

@@ -40,7 +40,7 @@ def restitution(fraction: float, diameter: float, speed: float = 0.5) -> float:
     """Head-on restitution of two grains of ``diameter`` (default config otherwise) at
     dt = fraction * t_c: relative speed out over relative speed in."""
     from activegran import backend, config, units
-    from activegran.engine import MODE_SHEAR, Engine, EngineParameters
+    from activegran.engine import MODE_SHEAR, Engine, EngineParameters, load
 
     backend.ensure()
     cfg = config.load(overrides={"run.time_step_fraction": fraction})
@@ -49,11 +49,11 @@ def restitution(fraction: float, diameter: float, speed: float = 0.5) -> float:
     e = Engine(1, 2, EngineParameters(**units.engine_settings(cfg, d, box)))
     mass, inertia = units.grain_mass_inertia(diameter, cfg.system.density, cfg.system.body)
     gap = 0.02 * diameter
-    e.x.from_numpy(np.array([[[-0.5 * diameter - gap, 0.0], [0.5 * diameter + gap, 0.0]]]))
-    e.u.from_numpy(np.array([[[speed, 0.0], [-speed, 0.0]]]))
-    e.diameter.from_numpy(np.full((1, 2), diameter))
-    e.mass.from_numpy(np.full((1, 2), mass))
-    e.inertia.from_numpy(np.full((1, 2), inertia))
+    load(e.x, [[[-0.5 * diameter - gap, 0.0], [0.5 * diameter + gap, 0.0]]])
+    load(e.u, [[[speed, 0.0], [-speed, 0.0]]])
+    load(e.diameter, np.full((1, 2), diameter))
+    load(e.mass, np.full((1, 2), mass))
+    load(e.inertia, np.full((1, 2), inertia))
     e.set_box(0, *box)
     e.set_system(0, mode=MODE_SHEAR, running=1, shear_rate=0.0, force_target=0.0,
                  force_now=0.0, baro_coef=0.0, loco_time=0.0, ramp_strain=0.0)
@@ -68,14 +68,15 @@ def restitution(fraction: float, diameter: float, speed: float = 0.5) -> float:
     return float((u[1, 0] - u[0, 0]) / (2 * speed))
 
 
-def read_points(sweep: Path) -> list[dict]:
-    """The done points of the sweep's index.csv, each with its time-step fraction."""
+def read_points(sweep: Path, study: str = "timestep") -> list[dict]:
+    """The done points of the sweep's index.csv, each with its time-step fraction and its
+    run file (``file``, relative to the sweep)."""
     from activegran import config, units
 
     index = sweep / "index.csv"
     if not index.is_file():
-        raise SystemExit(f"timestep_study: {index} not found: run "
-                         f"'activegran sweep scripts/sweeps/timestep.toml {sweep}' first")
+        raise SystemExit(f"{study}_study: {index} not found: run "
+                         f"'activegran sweep scripts/sweeps/{study}.toml {sweep}' first")
     t_c = units.collision_time(config.load())
     rows = []
     with index.open() as fh:
@@ -85,15 +86,17 @@ def read_points(sweep: Path) -> list[dict]:
                 r[k], r[k + "_err"] = float(row[k]), float(row[k + "_err"])
             r["fraction"] = round(r["time_step"] / t_c, 4)
             r["strain"] = float(row["strain_averaged"])
+            r["file"] = row["file"]
             rows.append(r)
     return rows
 
 
-def combine(rows: list[dict]) -> dict:
-    """{(I, A): {fraction: {obs: (mean, err), "n": seeds, "strain": per seed}}}."""
+def combine(rows: list[dict], key: str = "fraction") -> dict:
+    """{(I, A): {variant: {obs: (mean, err), "n": seeds, "strain": per seed}}}, the variant
+    the rows' ``key`` (the time-step fraction)."""
     groups = defaultdict(list)
     for r in rows:
-        groups[r["inertial_number"], r["activity"], r["fraction"]].append(r)
+        groups[r["inertial_number"], r["activity"], r[key]].append(r)
     out: dict = defaultdict(dict)
     for (i, a, f), members in groups.items():
         cell = {"n": len(members), "strain": min(m["strain"] for m in members)}
@@ -105,16 +108,21 @@ def combine(rows: list[dict]) -> dict:
     return out
 
 
-def agreement(table: dict) -> dict:
-    """{fraction: (z values, chi^2, its p-value, the worst comparison)} against the smallest
-    fraction of each (I, A): z = (x_f - x_ref) / sqrt(err_f^2 + err_ref^2) for every
-    observable of every (I, A), chi^2 = sum z^2 with as many degrees of freedom (an upper
-    bound on the evidence: phi, Z and delta_Z of a point are correlated)."""
+def fraction_label(f) -> str:
+    return f"t_c/{1 / f:.0f}"
+
+
+def agreement(table: dict, reference=min, label=fraction_label) -> dict:
+    """{variant: (z values, chi^2, its p-value, the worst comparison)} against the reference
+    variant of each (I, A) (``reference(variants)``: the smallest time-step fraction):
+    z = (x_f - x_ref) / sqrt(err_f^2 + err_ref^2) for every observable of every (I, A),
+    chi^2 = sum z^2 with as many degrees of freedom (an upper bound on the evidence: phi, Z
+    and delta_Z of a point are correlated)."""
     from scipy.stats import chi2
 
     zs = defaultdict(list)
     for (i, a), cells in table.items():
-        ref_f = min(cells)
+        ref_f = reference(cells)
         ref = cells[ref_f]
         for f, cell in cells.items():
             if f == ref_f:
@@ -123,7 +131,7 @@ def agreement(table: dict) -> dict:
                 (x, ex), (y, ey) = cell[k], ref[k]
                 z = (x - y) / math.hypot(ex, ey)
                 zs[f].append((z, f"{LABELS[k]} at I = {i:g}, A = {a:g}: {x:.4f} +- {ex:.4f} "
-                                 f"against {y:.4f} +- {ey:.4f} at t_c/{1 / ref_f:.0f}"))
+                                 f"against {y:.4f} +- {ey:.4f} at {label(ref_f)}"))
     out = {}
     for f, items in zs.items():
         c2 = sum(z * z for z, _ in items)
@@ -138,22 +146,26 @@ def agrees(verdict) -> bool:
     return p >= P_MIN and max(abs(z) for z in zs) <= Z_MAX
 
 
-def markdown(table: dict, collisions: dict) -> str:
+def markdown(table: dict, collisions: dict, column: str = "dt", label=fraction_label) -> str:
+    """The rheology of every (I, A) and variant (the variants named by ``label`` in a column
+    ``column``), then the restitution of each variant's collisions."""
     lines = []
     if table:
-        lines = ["| I | A | dt | seeds x strain | " + " | ".join(LABELS[k] for k in OBSERVABLES)
+        lines = [f"| I | A | {column} | seeds x strain | "
+                 + " | ".join(LABELS[k] for k in OBSERVABLES)
                  + " |", "|---|---|---|---|" + "---|" * len(OBSERVABLES)]
         for (i, a) in sorted(table):
             for f in sorted(table[i, a]):
                 c = table[i, a][f]
                 vals = " | ".join(f"{c[k][0]:.4f} +- {c[k][1]:.4f}" for k in OBSERVABLES)
-                lines.append(f"| {i:g} | {a:g} | t_c/{1 / f:.0f} | {c['n']} x {c['strain']:.1f} | "
+                lines.append(f"| {i:g} | {a:g} | {label(f)} | {c['n']} x {c['strain']:.1f} | "
                              f"{vals} |")
         lines.append("")
-    lines += ["| dt | restitution, lightest pair | restitution, mean pair |", "|---|---|---|"]
+    lines += [f"| {column} | restitution, lightest pair | restitution, mean pair |",
+              "|---|---|---|"]
     for f in sorted(collisions):
         lo, mean = collisions[f]
-        lines.append(f"| t_c/{1 / f:.0f} | {lo:.4f} | {mean:.4f} |")
+        lines.append(f"| {label(f)} | {lo:.4f} | {mean:.4f} |")
     return "\n".join(lines)
 
 

@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 SCRIPT = """
-import sys, numpy as np
+import os, sys, numpy as np
 from activegran import config, gates
 from activegran.simulation import Simulation
 for mode in sys.argv[2:]:   # the modes of one thread count share a process (one Taichi start)
@@ -20,6 +20,7 @@ for mode in sys.argv[2:]:   # the modes of one thread count share a process (one
     cfg = config.load(overrides={"system.particles": 400, "preparation.duration": 2.0,
                                  "run.strain": 0.2, "run.transient_strain": 0.05,
                                  "flow.activity": 0.5,
+                                 "engine.precision": os.environ["ACTIVEGRAN_TEST_PRECISION"],
                                  "engine.parallel": mode if mode in config.PARALLEL else "grains"})
     sim = Simulation([cfg, cfg.replace(system__seed=2),
                       cfg.replace(system__seed=3, flow__activity=1.0, flow__activity_onset="ramp",
@@ -50,15 +51,21 @@ REFERENCE = Path(__file__).parent / "data" / "trajectory_reference.npz"
 KEYS = ("x", "u", "w", "xi", "inst")
 
 
-def trajectories(tmp_path) -> dict:
-    """{(threads, mode): arrays} of the script's batch after preparation and shear."""
+# (threads, modes, stagger): the last, the second task of each "grains" phase held back
+# (ACTIVEGRAN_STAGGER), so that a phase begun before the one before has ended everywhere (a
+# missing gate) changes bits
+CASES = ((1, ("systems",), 0), (2, ("systems", "grains", "step", "watch"), 0),
+         (2, ("grains",), 20000))
+
+
+def trajectories(tmp_path, precision="float64", cases=CASES) -> dict:
+    """{(threads, mode, stagger): arrays} of the script's batch after preparation and shear,
+    in the given engine.precision."""
     out = {}
-    # the last: the second task of each "grains" phase held back (ACTIVEGRAN_STAGGER), so that
-    # a phase begun before the one before has ended everywhere (a missing gate) changes bits
-    for threads, modes, stagger in ((1, ("systems",), 0), (2, ("systems", "grains", "step", "watch"), 0),
-                                    (2, ("grains",), 20000)):
+    for threads, modes, stagger in cases:
         stem = tmp_path / f"t{threads}s{stagger}"
-        env = dict(os.environ, ACTIVEGRAN_THREADS=str(threads), ACTIVEGRAN_STAGGER=str(stagger))
+        env = dict(os.environ, ACTIVEGRAN_THREADS=str(threads), ACTIVEGRAN_STAGGER=str(stagger),
+                   ACTIVEGRAN_TEST_PRECISION=precision)
         subprocess.run([sys.executable, "-c", SCRIPT, str(stem), *modes], check=True, env=env,
                        capture_output=True, timeout=600)
         for mode in modes:
@@ -77,6 +84,19 @@ def test_one_and_two_threads_and_both_parallel_modes_agree_bitwise(tmp_path):
     for case, arrays in out.items():
         for key in KEYS:
             np.testing.assert_array_equal(ref[key], arrays[key], err_msg=f"{key} {case}")
+
+
+def test_float32_threads_and_parallel_modes_agree_bitwise(tmp_path):
+    """engine.precision = float32: the same bits for one and two threads and both parallel
+    modes (against each other: float32 has no stored reference), and not those of float64."""
+    out = trajectories(tmp_path, "float32", ((1, ("systems",), 0),
+                                             (2, ("systems", "grains", "watch"), 0)))
+    one = out[1, "systems", 0]
+    for case, arrays in out.items():
+        for key in KEYS:
+            np.testing.assert_array_equal(one[key], arrays[key], err_msg=f"{key} {case}")
+    assert one["u"].dtype == np.float32 and one["x"].dtype == np.float64
+    assert not np.array_equal(np.load(REFERENCE)["x"], one["x"])
 
 
 if __name__ == "__main__":   # rewrite the reference (the physics changed on purpose)
