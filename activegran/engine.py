@@ -162,6 +162,12 @@ class Engine(Phases):
         """One velocity-Verlet step of every running system (phases 1-7)."""
         self.advance(1)
 
+    def set_system(self, b: int, **kw):
+        """:meth:`Phases.set_system`; a watch times both forms afresh (the step changed)."""
+        super().set_system(b, **kw)
+        if self.watch is not None:
+            self.watch.restart()
+
     @ti.kernel
     def _advance_systems(self, steps: ti.i32):
         ti.loop_config(block_dim=1)   # one system a task: the threads share out the systems

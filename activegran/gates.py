@@ -139,7 +139,10 @@ class FormWatch:
     chosen form, and once these took at least 1/:data:`PROBE_SHARE` times what a probe of the
     other form should cost (so probes take at most that share of the time, however slow the
     other form is now), a probe times the other form again: the choice comes back when the
-    machine does.  ``steps``: the steps each form has run."""
+    machine does.  Before any switch, the form switched to is timed afresh (:data:`FIRST`
+    probes): a step costs more as a shear develops, and a form's timings from the onset would
+    make the other look slow.  :meth:`restart` forgets every timing (the engine calls it when
+    a system's controls change).  ``steps``: the steps each form has run."""
 
     PROBE_EVERY = 50
     PROBE_STEPS = 32
@@ -151,10 +154,17 @@ class FormWatch:
 
     def __init__(self, clock=time.perf_counter):
         self.clock = clock
-        self.timed = {f: collections.deque(maxlen=self.KEEP) for f in self.FORMS}
         self.compiled = set()
         self.steps = dict.fromkeys(self.FORMS, 0)
+        self.restart()
+
+    def restart(self):
+        """Forget the timings: the step is a new one (a system's controls changed, as at the
+        onset of shear, after a preparation whose timings say little about the shear), so both
+        forms are probed again, the gates first."""
+        self.timed = {f: collections.deque(maxlen=self.KEEP) for f in self.FORMS}
         self.current = self.FORMS[0]
+        self.confirming = None   # the form a switch to waits for fresh timings of
         self.launches = 0    # of the chosen form since the last probe, and their seconds
         self.elapsed = 0.0
 
@@ -165,6 +175,14 @@ class FormWatch:
             if len(self.timed[form]) < self.FIRST:
                 return form, self.PROBE_STEPS
         best = self.choice()
+        if best != self.current and self.confirming != best:
+            # before a switch, the form switched to is timed afresh: its timings may be from
+            # another moment of the run (the onset, when a step was cheaper), the current
+            # form's are from now
+            self.confirming = best
+            self.timed[best].clear()
+            return best, self.PROBE_STEPS
+        self.confirming = None
         if best != self.current:
             self.current, self.launches, self.elapsed = best, 0, 0.0
         other = next(f for f in self.FORMS if f != best)

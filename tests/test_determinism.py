@@ -187,3 +187,13 @@ def test_the_form_watch_launches_the_faster_form_and_comes_back(monkeypatch):
     machine.cost["grains"] = 40e-6
     _watch_run(watch, machine, 256)
     assert watch.choice() == "grains"
+    # a new step (the onset of shear after a preparation that favoured one thread): both
+    # forms are timed afresh, at once, rather than after PROBE_EVERY launches of the old choice
+    machine.cost["grains"] = 7e-3
+    _watch_run(watch, machine, 100_000)
+    assert watch.choice() == "systems"
+    machine.cost["grains"] = 40e-6
+    watch.restart()
+    before = watch.steps["systems"]
+    _watch_run(watch, machine, 10_000)
+    assert watch.choice() == "grains" and watch.steps["systems"] - before <= 4 * 32
