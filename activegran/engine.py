@@ -268,7 +268,8 @@ class Engine(Phases):
                     ti.atomic_add(self.hist_v[b, kv], 1)
                 # elastic energy, half of each contact from each side
                 for k in range(self.neighbours.nb_n[b, i]):
-                    j, dr, _ = self.neighbours.pair(b, i, k, self.x[b, i])
+                    j, dr, _ = self.neighbours.pair(b, i, k, self.x[b, i],
+                                                    self.neighbours.box(b))
                     ov = 0.5 * (self.diameter[b, i] + self.diameter[b, j]) - dr.norm()
                     if ov > 0.0:
                         energy += elastic_energy_half(law, ov, self.neighbours.xi[b, i, k])

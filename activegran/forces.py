@@ -39,6 +39,7 @@ class ForcePhase:
             rate = self.shear_rate[b]
             image_velocity = ti.cast(rate * self.ly[b], real)
             fa = ti.cast(self.force_now[b], real)
+            box = nl.box(b)
             law = law_from(self.law_constants)
             step_dt = 0.0
             if ti.static(advance):
@@ -56,7 +57,7 @@ class ForcePhase:
                 z = 0
                 sl = 0
                 for k in range(nl.nb_n[b, i]):
-                    j, dr, kimg = nl.pair(b, i, k, ri)
+                    j, dr, kimg = nl.pair(b, i, k, ri, box)
                     radius_j = 0.5 * self.diameter[b, j]
                     xi = nl.xi[b, i, k]
                     if touching(dr, radius_i + radius_j):

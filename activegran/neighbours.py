@@ -190,13 +190,20 @@ class NeighbourList:
                     ti.atomic_or(e.flags[b], FLAG_NEIGHBOUR_OVERFLOW)
 
     @ti.func
-    def pair(self, b, i, k, ri):
-        """Partner j of slot k of grain i, r_ij through the stored image, and the image row."""
+    def box(self, b):
+        """(L_x, L_y, offset) of system b, read once for the pairs of many grains."""
+        e = self.e
+        return ti.Vector([e.lx[b], e.ly[b], e.offset[b]])
+
+    @ti.func
+    def pair(self, b, i, k, ri, box):
+        """Partner j of slot k of grain i, r_ij through the stored image, and the image row;
+        ``box``: :meth:`box` of system b."""
         e = self.e
         j = self.nb[b, i, k]
         kk = ti.cast(self.nb_k[b, i, k], ti.f64)
         mm = ti.cast(self.nb_m[b, i, k], ti.f64)
-        dr = self._geo.image_displacement(ri, e.x[b, j], kk, mm, e.lx[b], e.ly[b], e.offset[b])
+        dr = self._geo.image_displacement(ri, e.x[b, j], kk, mm, box[0], box[1], box[2])
         return j, ti.cast(dr, e.real), ti.cast(kk, e.real)
 
     @ti.func
