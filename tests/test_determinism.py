@@ -197,3 +197,21 @@ def test_the_form_watch_launches_the_faster_form_and_comes_back(monkeypatch):
     before = watch.steps["systems"]
     _watch_run(watch, machine, 10_000)
     assert watch.choice() == "grains" and watch.steps["systems"] - before <= 4 * 32
+
+
+def test_the_form_watch_times_a_form_afresh_before_it_switches_to_it(monkeypatch):
+    """A step gets dearer as a shear develops: one thread timed cheap at the onset must not
+    make the gates, timed later, look slow (they are confirmed against a fresh timing)."""
+    from activegran import gates
+
+    machine = _Machine(grains=30e-6, systems=20e-6)    # the onset: a cheap step
+    monkeypatch.setattr(gates.ti, "sync", lambda: None)
+    watch = gates.FormWatch(clock=lambda: machine.now)
+    _watch_run(watch, machine, 2000)
+    assert watch.choice() == "grains"
+    machine.cost.update(grains=50e-6, systems=100e-6)  # developed: both dearer, gates faster
+    before = watch.steps["systems"]
+    _watch_run(watch, machine, 20_000)
+    assert watch.choice() == "grains"
+    # the probes that confirm it and one periodic probe, not launches of one thread
+    assert watch.steps["systems"] - before <= 4 * gates.FormWatch.PROBE_STEPS
