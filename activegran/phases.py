@@ -60,6 +60,12 @@ def turned(e, a):
     return r * (1.5 - 0.5 * r.norm_sqr())
 
 
+def time_step_in(dt: float, real) -> float:
+    """The time step as a number of the engine's precision ``real``: in float32 the nearest
+    float32, so that the grains' drift and the box's clocks advance by the same dt."""
+    return float(np.float32(dt)) if real == ti.f32 else float(dt)
+
+
 def loop_chunk(iterations: int, threads: int, grains: int = 1) -> int:
     """Iterations (of ``grains`` grains each) a thread takes of a parallel loop: one contiguous
     chunk each, at least 512 grains (Taichi's own CPU loop splitting, which backend.init
@@ -90,10 +96,7 @@ class Phases(ForcePhase, Gates):
         self.chunk_blocks = loop_chunk(B * self.NB, self.threads, self.BS)
         self.setup_gates(B, N)
         self.real = backend.real()   # engine.precision
-        # in float32 the step is a float32 number, so that the grains' drift and the box's
-        # clocks advance by the same dt
-        self.dt = float(np.float32(params.time_step) if self.real == ti.f32
-                        else params.time_step)
+        self.dt = time_step_in(params.time_step, self.real)
         self.pressure = float(params.pressure)
         # contact constants and time step live in fields: changing them needs no recompile
         self.law_constants = ti.field(self.real, shape=len(LAW_CONSTANTS))
