@@ -119,7 +119,7 @@ class RunSection:
 
 # engine.parallel: how the threads share a batch (engine.choose_parallel)
 PARALLEL = ("auto", "systems", "grains")
-# engine.precision (backend.PRECISIONS)
+# engine.precision: the float type of the grains' physics (backend.init, backend.real)
 PRECISIONS = ("float64", "float32")
 
 

@@ -74,10 +74,10 @@ class Simulation:
             max(s["box"][1] for s in self.states),
         )
         d0 = self.derived[0]
-        self.dt = d0.time_step
         self.engine = Engine(len(configs), cfg.system.particles,
                              EngineParameters(**units.engine_settings(cfg, d0, max_box)))
         e = self.engine
+        self.dt = e.dt   # d0.time_step, as a number of the engine's precision
         for b, (st, c) in enumerate(zip(self.states, configs)):
             e.set_box(b, *st["box"])
             p = c.preparation
