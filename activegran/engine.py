@@ -249,7 +249,7 @@ class Engine(Phases):
             self.hist_x[b, k] = 0
             self.hist_v[b, k] = 0
         for b, blk in ti.ndrange(self.B, self.NB):
-            energy = 0.0
+            energy = ti.cast(0.0, ti.f64)   # sums in f64 whatever the precision
             rate = self.shear_rate[b]
             law = law_from(self.law_constants)
             vcm = ti.Vector([self.inst[b, Q.velocity_cm_x], self.inst[b, Q.velocity_cm_y]])
@@ -278,8 +278,8 @@ class Engine(Phases):
     @ti.kernel
     def init_system_sums(self):
         for b in range(self.B):
-            a = 0.0
-            m = 0.0
+            a = ti.cast(0.0, ti.f64)   # sums in f64 whatever the precision
+            m = ti.cast(0.0, ti.f64)
             for i in range(self.N):
                 a += 0.25 * math.pi * self.diameter[b, i] ** 2
                 m += self.mass[b, i]
