@@ -252,6 +252,7 @@ class Engine(Phases):
             energy = ti.cast(0.0, ti.f64)   # sums in f64 whatever the precision
             rate = self.shear_rate[b]
             law = law_from(self.law_constants)
+            box = self.neighbours.box(b)
             vcm = ti.Vector([self.inst[b, Q.velocity_cm_x], self.inst[b, Q.velocity_cm_y]])
             two_pi = 2.0 * math.pi
             for i in range(blk * self.BS, ti.min((blk + 1) * self.BS, self.N)):
@@ -268,8 +269,7 @@ class Engine(Phases):
                     ti.atomic_add(self.hist_v[b, kv], 1)
                 # elastic energy, half of each contact from each side
                 for k in range(self.neighbours.nb_n[b, i]):
-                    j, dr, _ = self.neighbours.pair(b, i, k, self.x[b, i],
-                                                    self.neighbours.box(b))
+                    j, dr, _ = self.neighbours.pair(b, i, k, self.x[b, i], box)
                     ov = 0.5 * (self.diameter[b, i] + self.diameter[b, j]) - dr.norm()
                     if ov > 0.0:
                         energy += elastic_energy_half(law, ov, self.neighbours.xi[b, i, k])

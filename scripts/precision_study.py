@@ -22,7 +22,7 @@ from pathlib import Path
 HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE))
 
-from timestep_study import agreement, agrees, combine, markdown, read_points  # noqa: E402
+from timestep_study import combine, markdown, print_verdicts, read_points  # noqa: E402
 
 PRECISIONS = ("float64", "float32")
 
@@ -61,11 +61,7 @@ def main(argv=None) -> int:
     collisions = {name: restitution(name) for name in PRECISIONS}
     print(markdown(table, collisions, column="precision", label=str))
     print()
-    for name, v in agreement(table, reference=lambda cells: "float64", label=str).items():
-        zs, c2, pv, (zw, what) = v
-        word = "agrees" if agrees(v) else "DISAGREES"
-        print(f"{name} {word} with float64: chi^2 = {c2:.1f} for {len(zs)} comparisons "
-              f"(p = {pv:.3g}); largest |z| = {abs(zw):.2f} ({what})")
+    print_verdicts(table, "float64", reference=lambda cells: "float64", label=str)
     return 0
 
 

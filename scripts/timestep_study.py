@@ -140,6 +140,16 @@ def agreement(table: dict, reference=min, label=fraction_label) -> dict:
     return out
 
 
+def print_verdicts(table: dict, against: str, reference=min, label=fraction_label):
+    """One line per variant: whether it agrees with the reference variant (:func:`agrees`),
+    its chi^2 and the worst comparison; ``against`` names the reference in the line."""
+    for f, v in sorted(agreement(table, reference, label).items()):
+        zs, c2, pv, (zw, what) = v
+        word = "agrees" if agrees(v) else "DISAGREES"
+        print(f"{label(f)} {word} with {against}: chi^2 = {c2:.1f} for {len(zs)} comparisons "
+              f"(p = {pv:.3g}); largest |z| = {abs(zw):.2f} ({what})")
+
+
 def agrees(verdict) -> bool:
     """The decision rule: chi^2 p-value >= P_MIN and no |z| above Z_MAX."""
     zs, _, p, _ = verdict
@@ -191,11 +201,7 @@ def main(argv=None) -> int:
     print(markdown(table, collisions))
     if table:
         print()
-        for f, v in sorted(agreement(table).items()):
-            zs, c2, pv, (zw, what) = v
-            word = "agrees" if agrees(v) else "DISAGREES"
-            print(f"t_c/{1 / f:.0f} {word} with the smallest time step: chi^2 = {c2:.1f} for "
-                  f"{len(zs)} comparisons (p = {pv:.3g}); largest |z| = {abs(zw):.2f} ({what})")
+        print_verdicts(table, "the smallest time step")
     return 0
 
 

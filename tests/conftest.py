@@ -10,7 +10,7 @@ os.environ.setdefault("TI_LOG_LEVEL", "warn")
 from activegran import backend  # noqa: E402
 
 # the engine's precision for this session: float64, or float32 where tests/test_precision.py
-# runs the two-body and conservation tests again in a process of its own
+# runs the two-body, conservation and checkpoint tests again in a process of its own
 PRECISION = os.environ.get("ACTIVEGRAN_TEST_PRECISION", "float64")
 backend.init(arch="cpu", precision=PRECISION)
 
