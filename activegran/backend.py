@@ -60,7 +60,12 @@ def init(arch: str = "cpu", threads: int | None = None, debug: bool = False,
     # never cleaned automatically; ACTIVEGRAN_CACHE_DIR gives a process a cache of its own
     # and ACTIVEGRAN_OFFLINE_CACHE=0 turns it off.
     fp = ti.f32 if precision == "float32" else ti.f64
-    kwargs = dict(default_fp=fp, default_ip=ti.i32, debug=debug,
+    # IEEE arithmetic (no fast math): an expression gives the same bits wherever it is
+    # compiled.  With fast math the compiler fused and reordered operations differently in
+    # different kernels, and the two forms of the pair loop (each pair once, or from both
+    # sides: activegran.forces) then differed in the last bits although they evaluate the
+    # same expressions on the same numbers.
+    kwargs = dict(default_fp=fp, default_ip=ti.i32, debug=debug, fast_math=False,
                   offline_cache=os.environ.get("ACTIVEGRAN_OFFLINE_CACHE", "1") != "0",
                   offline_cache_cleaning_policy="never",
                   kernel_profiler=bool(os.environ.get("ACTIVEGRAN_PROFILE")))

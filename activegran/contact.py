@@ -48,8 +48,7 @@ def law_from(values: ti.template()):
 @ti.func
 def arm_share(values: ti.template()):
     """The share of the overlap taken off the lever arms, from a field of
-    :data:`LAW_CONSTANTS` (read where it is used, not kept with the law: kernels are compiled
-    with fast math, and this keeps the rounding the engine always had)."""
+    :data:`LAW_CONSTANTS`."""
     return values[ti.static(_AT["arm_overlap_share"])]
 
 
@@ -106,10 +105,11 @@ def pair_force(law, share, dr, radius_i, radius_j, du, dp, wi, wj, mi, mj, xi, d
     pair's tangential history; dt: its increment's time step (0: evaluate only).  With
     ``n = r_ij/|r_ij|``, ``t = (-n_y, n_x)`` and lever arms ``a = d/2 - share * delta/2``,
     the relative tangential velocity at the contact point is
-    ``v_t = du . t - (w_i a_i + w_j a_j)``.  Returns ``(f_ij, a_i f_t, xi_new, sliding,
-    overlap delta)``: the torque on i is ``-a_i f_t`` (handed out as the product, which the
-    caller subtracts: kernels are compiled with fast math, and the same expressions keep the
-    same rounding).
+    ``v_t = du . t - (w_i a_i + w_j a_j)``.  Returns ``(f_ij, a_i f_t, a_j f_t, xi_new,
+    sliding, overlap delta)``: the torques on i and j are ``-a_i f_t`` and ``-a_j f_t``
+    (handed out as the products, which the caller subtracts; the force on j is ``-f_ij``).
+    The engine calls it with i the lower-numbered grain of the pair, whichever grain asks
+    (:meth:`activegran.forces.ForcePhase._pair`).
     """
     dist2 = dr.norm_sqr()
     touch = radius_i + radius_j
@@ -123,7 +123,7 @@ def pair_force(law, share, dr, radius_i, radius_j, du, dp, wi, wj, mi, mj, xi, d
     vt = du.dot(t) - (wi * arm_i + wj * arm_j)
     m_eff = mi * mj / (mi + mj)
     fn, ft, xi_new, sliding = evaluate(law, touch - dist, dp.dot(n), vt, m_eff, xi, dt)
-    return fn * n + ft * t, arm_i * ft, xi_new, sliding, touch - dist
+    return fn * n + ft * t, arm_i * ft, arm_j * ft, xi_new, sliding, touch - dist
 
 
 @ti.func

@@ -19,11 +19,11 @@ top-level loop:
 4. per grain, systems that rebuild (:meth:`NeighbourList.bin`): Lees-Edwards wrap
    (position shift and velocity jump), then the cell grid
 5. and 6. per block of grains (:meth:`Engine._forces`, the law in :mod:`activegran.contact`):
-   in systems that rebuild, the block's Verlet lists with their stored images, tangential
-   history carried over (:meth:`NeighbourList.build`); then contact forces from both sides of
-   each pair (each grain writes only its own force, torque and history: no float atomics),
-   active force, second half kick, per-block partial sums of stress, contacts, momentum and
-   kinetic stress
+   in systems that rebuild, the Verlet lists with their stored images, tangential history
+   carried over (:meth:`NeighbourList.build`); then contact forces (each pair as its lower
+   grain sees it: once, by one thread, in ``systems``; from both sides in ``grains``, each
+   grain writing only its own force, torque and history: no float atomics), active force,
+   second half kick, per-block partial sums of stress, contacts, momentum and kinetic stress
 7. per system (:meth:`Engine._totals`): totals of the partial sums in a fixed order
    (deterministic for any thread count), instantaneous observables and their running sums.
 
@@ -180,8 +180,7 @@ class Engine(Phases):
                 if self.neighbours.need_rebuild[b]:
                     for i in range(self.N):
                         self.neighbours.bin(b, i)
-                for blk in range(self.NB):
-                    self._forces(b, blk, True)
+                self._forces_once(b)
                 self._totals(b)
 
     @ti.kernel
@@ -311,7 +310,8 @@ class Engine(Phases):
         older checkpoints restore)."""
         from taichi.lang.field import Field
 
-        own = {k: v for k, v in vars(self).items() if isinstance(v, Field) and k != "sync"}
+        own = {k: v for k, v in vars(self).items()
+               if isinstance(v, Field) and k not in ("sync", "pair_stress")}
         return {**own, **self.neighbours.fields()}
 
     def snapshot(self) -> dict:
@@ -338,6 +338,7 @@ class Engine(Phases):
                 raise ValueError(f"checkpoint field {k} has shape {a.shape}, the engine "
                                  f"{shape}: not a checkpoint of this batch")
             load(f, a)
+        self.neighbours.forget_mirrors()
 
     def elastic_energy(self) -> np.ndarray:
         return self.obs_partial.to_numpy()[:, :, 0].sum(axis=1)

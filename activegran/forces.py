@@ -1,8 +1,22 @@
-"""Phases 5 and 6 of a step, per block of grains: the Verlet rows of the block's grains where
-their system rebuilds its lists (phase 5: a grain's own row only), then the forces on each grain
-from its listed pairs (each pair from both sides, the law of :mod:`activegran.contact`), the
-active force, the second half kick and the per-block partial sums of stress, contacts,
-momentum and kinetic stress."""
+"""Phases 5 and 6 of a step: the Verlet rows of the grains whose system rebuilds its lists
+(phase 5), then the forces on each grain from its listed pairs (the law of
+:mod:`activegran.contact`), the active force, the second half kick and the per-block partial
+sums of stress, contacts, momentum and kinetic stress.
+
+Two forms of the pair loop, the same numbers bit for bit:
+
+* :meth:`ForcePhase._forces` (per block of grains; the ``grains`` mode and the forces at the
+  present state): each pair from both sides, each grain writing only its own force, torque
+  and history, so the threads need no atomics;
+* :meth:`ForcePhase._forces_once` (a whole system, one thread: the ``systems`` mode): each
+  pair once, by its lower-numbered grain, which adds ``-f_ij`` and the partner's moment to
+  the partner's sums and writes the history in both rows.
+
+Both evaluate a pair as its lower grain sees it (:meth:`ForcePhase._pair`: the same
+expressions on the same numbers, and kernels compiled without fast math), and rows are
+sorted by partner, so each grain's sums take the same terms in the same order, starting from
+zero, in both forms.
+"""
 
 import taichi as ti
 
@@ -10,7 +24,7 @@ from .contact import arm_share, law_from, pair_force, touching
 
 
 class ForcePhase:
-    """Phase 6 of :class:`activegran.phases.Phases` (a mixin on its fields)."""
+    """Phases 5 and 6 of :class:`activegran.phases.Phases` (a mixin on its fields)."""
 
     @ti.func
     def _velocities(self, b, i, advance: ti.template()):
@@ -23,34 +37,54 @@ class ForcePhase:
         return u, p, w
 
     @ti.func
+    def _pair(self, b, lo, hi, dr, kimg, xi, c, advance: ti.template()):
+        """The law for the touching pair of grains lo < hi of system b, as lo sees it (``dr``
+        = r_lo - r_hi through the image ``kimg`` of hi), whichever grain asks: ``(f_lo_hi,
+        a_lo f_t, a_hi f_t, xi_new, sliding, overlap)``
+        (:func:`~activegran.contact.pair_force`); ``c``: :meth:`_constants`.  Both forms of
+        the pair loop evaluate a pair from the same numbers, in the same expressions."""
+        ul, pl, wl = self._velocities(b, lo, advance)
+        uh, ph, wh = self._velocities(b, hi, advance)
+        # tangential increment: half-step velocities (midpoint rule);
+        # normal damping: predicted full-step velocities (VV predictor)
+        du = ul - uh
+        du[0] -= kimg * c.image_velocity
+        dp = pl - ph
+        dp[0] -= kimg * c.image_velocity
+        return pair_force(c.law, c.share, dr, 0.5 * self.diameter[b, lo],
+                          0.5 * self.diameter[b, hi], du, dp, wl, wh, self.mass[b, lo],
+                          self.mass[b, hi], xi, c.step_dt)
+
+    @ti.func
+    def _constants(self, b, advance: ti.template()):
+        """What every pair of system b shares, read once for many pairs: the law, the lever
+        arms' overlap share, the velocity of the image above and the history's time step."""
+        step_dt = ti.cast(0.0, self.real)
+        if ti.static(advance):
+            step_dt = ti.cast(self.time_step[None], self.real)
+        return ti.Struct(law=law_from(self.law_constants), share=arm_share(self.law_constants),
+                         image_velocity=ti.cast(self.shear_rate[b] * self.ly[b], self.real),
+                         step_dt=step_dt)
+
+    @ti.func
     def _forces(self, b, blk, advance: ti.template()):
         """Phases 5 and 6 of block blk of system b: the block's Verlet rows where the system
-        rebuilds (:meth:`NeighbourList.build`), then forces from both sides of each pair, the
-        active force, the second half kick, partial sums.  ``advance``: a real step (history
-        grows by v_t dt, velocities are kicked); otherwise forces at the present state only.
-        A grain's row is built, and read, by the block that holds the grain only; the force
-        loop reads the partners' wrapped positions and velocities (phase 4), no other row."""
+        rebuilds (:meth:`NeighbourList.build`), then forces from both sides of each pair and
+        :meth:`_finish`.  ``advance``: a real step (history grows by v_t dt, velocities are
+        kicked); otherwise forces at the present state only.  A grain's row is built, and
+        read, by the block that holds the grain only; the force loop reads the partners'
+        wrapped positions and velocities (phase 4), no other row."""
         for i in range(blk * self.BS, ti.min((blk + 1) * self.BS, self.N)):
             self.neighbours.build(b, i)
         if self.running[b]:
             nl = self.neighbours
-            f64, real = ti.f64, self.real
-            dt = ti.cast(self.time_step[None], real)
-            rate = self.shear_rate[b]
-            image_velocity = ti.cast(rate * self.ly[b], real)
-            fa = ti.cast(self.force_now[b], real)
             box = nl.box(b)
-            law = law_from(self.law_constants)
-            step_dt = 0.0
-            if ti.static(advance):
-                step_dt = dt
-            ovl = ti.cast(0.0, f64)
-            acc = ti.Vector.zero(f64, self.nraw)
+            c = self._constants(b, advance)
+            ovl = ti.cast(0.0, ti.f64)
+            acc = ti.Vector.zero(ti.f64, self.nraw)
             for i in range(blk * self.BS, ti.min((blk + 1) * self.BS, self.N)):
                 ri = self.x[b, i]
-                ui, pi, wi = self._velocities(b, i, advance)
                 radius_i = 0.5 * self.diameter[b, i]
-                mi = self.mass[b, i]
                 f = ti.Vector([0.0, 0.0])
                 tq = 0.0
                 s = ti.Vector([0.0, 0.0, 0.0, 0.0])
@@ -61,59 +95,145 @@ class ForcePhase:
                     radius_j = 0.5 * self.diameter[b, j]
                     xi = nl.xi[b, i, k]
                     if touching(dr, radius_i + radius_j):
-                        uj, pj, wj = self._velocities(b, j, advance)
-                        # tangential increment: half-step velocities (midpoint rule);
-                        # normal damping: predicted full-step velocities (VV predictor)
-                        du = ui - uj
-                        du[0] -= kimg * image_velocity
-                        dp = pi - pj
-                        dp[0] -= kimg * image_velocity
-                        fij, moment, xi, sliding, overlap = pair_force(
-                            law, arm_share(self.law_constants), dr, radius_i, radius_j, du, dp,
-                            wi, wj, mi, self.mass[b, j], xi, step_dt)
-                        f += fij
-                        tq -= moment
-                        s += ti.Vector([fij[0] * dr[0], fij[0] * dr[1],
-                                        fij[1] * dr[0], fij[1] * dr[1]])
+                        lo, hi, dr_lo, kimg_lo = i, j, dr, kimg
+                        if j < i:   # the pair as j sees it
+                            lo, hi = j, i
+                            dr_lo = nl.seen_from(b, i, k, box)
+                            kimg_lo = -kimg
+                        flo, moment_lo, moment_hi, xi, sliding, overlap = self._pair(
+                            b, lo, hi, dr_lo, kimg_lo, xi, c, advance)
+                        if j > i:
+                            f += flo
+                            tq -= moment_lo
+                        else:
+                            f -= flo
+                            tq -= moment_hi
+                        s += ti.Vector([flo[0] * dr_lo[0], flo[0] * dr_lo[1],
+                                        flo[1] * dr_lo[0], flo[1] * dr_lo[1]])
                         z += 1
                         sl += sliding
-                        ovl = ti.max(ovl, ti.cast(overlap, f64))
+                        ovl = ti.max(ovl, ti.cast(overlap, ti.f64))
                         if ti.static(advance):
                             nl.xi[b, i, k] = xi
                     elif xi != 0.0:  # the contact has ended: its history goes
                         nl.xi[b, i, k] = 0.0
-                va = ti.Vector.zero(f64, 8)   # e^a r^b: unwrapped r, r since the start
-                if fa != 0.0:
-                    e = self.axis[b, i]
-                    f += fa * e
-                    ed = ti.cast(e, f64)
-                    r = self.unwrapped(b, i, ri)
-                    q = r - self.x_start[b, i]
-                    va = ti.Vector([ed[0] * r[0], ed[0] * r[1], ed[1] * r[0], ed[1] * r[1],
-                                    ed[0] * q[0], ed[0] * q[1], ed[1] * q[0], ed[1] * q[1]])
-                self.force[b, i] = f
-                self.torque[b, i] = tq
-                if ti.static(advance):
-                    self.u[b, i] = ui + 0.5 * dt * f / mi
-                    self.omega[b, i] = wi + 0.5 * dt * tq / self.inertia[b, i]
-                self.contacts[b, i] = z
-                self.sliding[b, i] = sl
-                zeta = 0.0
-                if z > 0:
-                    zeta = sl / z
-                self.delta_z[b, i] = 3.0 + zeta - z
-                # non-affine-frame velocity w = u - gamma_dot y x (v_cm removed in phase 7);
-                # the sums in f64 whatever the precision
-                w = ti.cast(self.u[b, i], f64)
-                w[0] -= rate * ri[1]
-                m, sd = ti.cast(mi, f64), ti.cast(s, f64)
-                acc += ti.Vector([
-                    sd[0], sd[1], sd[2], sd[3], ti.cast(z, f64), ti.cast(sl, f64),
-                    m * w[0], m * w[1], m * w[0] * w[0], m * w[0] * w[1], m * w[1] * w[1],
-                    ti.cast(self.inertia[b, i] * self.omega[b, i] ** 2, f64),
-                    va[0], va[1], va[2], va[3], va[4], va[5], va[6], va[7],
-                ])
+                acc += self._finish(b, i, f, tq, s, z, sl, advance)
             for q in ti.static(range(self.nraw)):
                 self.partial[b, blk, q] = acc[q]
             self.partial_overlap[b, blk] = ovl
 
+    @ti.func
+    def _forces_once(self, b):
+        """Phases 5 and 6 of a real step of system b on one thread: every row where the system
+        rebuilds, the rows' mirror slots where they are not known
+        (:meth:`NeighbourList.mirror`), then each pair once from its lower grain (its terms
+        added to both grains' sums, in the order of each grain's row) and :meth:`_finish`
+        per block, with the per-block partial sums of :meth:`_forces`."""
+        nl = self.neighbours
+        for i in range(self.N):
+            nl.build(b, i)
+        if not nl.mirrored[b]:
+            nl.mirror(b)
+        if self.running[b]:
+            box = nl.box(b)
+            c = self._constants(b, True)
+            ovl = ti.cast(0.0, ti.f64)
+            for i in range(self.N):
+                self.force[b, i] = ti.Vector([0.0, 0.0])
+                self.torque[b, i] = 0.0
+                self.pair_stress[b, i] = ti.Vector([0.0, 0.0, 0.0, 0.0])
+                self.contacts[b, i] = 0
+                self.sliding[b, i] = 0
+            for i in range(self.N):
+                ri = self.x[b, i]
+                radius_i = 0.5 * self.diameter[b, i]
+                f = self.force[b, i]
+                tq = self.torque[b, i]
+                s = self.pair_stress[b, i]
+                z = self.contacts[b, i]
+                sl = self.sliding[b, i]
+                for k in range(nl.half[b, i], nl.nb_n[b, i]):
+                    j, dr, kimg = nl.pair(b, i, k, ri, box)
+                    radius_j = 0.5 * self.diameter[b, j]
+                    xi = nl.xi[b, i, k]
+                    if touching(dr, radius_i + radius_j):
+                        fij, moment_i, moment_j, xi, sliding, overlap = self._pair(
+                            b, i, j, dr, kimg, xi, c, True)
+                        sij = ti.Vector([fij[0] * dr[0], fij[0] * dr[1],
+                                         fij[1] * dr[0], fij[1] * dr[1]])
+                        f += fij
+                        tq -= moment_i
+                        s += sij
+                        z += 1
+                        sl += sliding
+                        # plain stores (one thread a system): += on a field is an atomic
+                        self.force[b, j] = self.force[b, j] - fij
+                        self.torque[b, j] = self.torque[b, j] - moment_j
+                        self.pair_stress[b, j] = self.pair_stress[b, j] + sij
+                        self.contacts[b, j] = self.contacts[b, j] + 1
+                        self.sliding[b, j] = self.sliding[b, j] + sliding
+                        ovl = ti.max(ovl, ti.cast(overlap, ti.f64))
+                        nl.xi[b, i, k] = xi
+                        nl.xi[b, j, ti.cast(nl.mirror_slot[b, i, k], ti.i32)] = xi
+                    elif xi != 0.0:  # the contact has ended: its history goes
+                        nl.xi[b, i, k] = 0.0
+                        nl.xi[b, j, ti.cast(nl.mirror_slot[b, i, k], ti.i32)] = 0.0
+                self.force[b, i] = f
+                self.torque[b, i] = tq
+                self.pair_stress[b, i] = s
+                self.contacts[b, i] = z
+                self.sliding[b, i] = sl
+            for blk in range(self.NB):
+                acc = ti.Vector.zero(ti.f64, self.nraw)
+                for i in range(blk * self.BS, ti.min((blk + 1) * self.BS, self.N)):
+                    acc += self._finish(b, i, self.force[b, i], self.torque[b, i],
+                                        self.pair_stress[b, i], self.contacts[b, i],
+                                        self.sliding[b, i], True)
+                for q in ti.static(range(self.nraw)):
+                    self.partial[b, blk, q] = acc[q]
+                self.partial_overlap[b, blk] = ti.cast(0.0, ti.f64)
+            self.partial_overlap[b, 0] = ovl
+
+    @ti.func
+    def _finish(self, b, i, fc, tq, s, z, sl, advance: ti.template()):
+        """Grain i of system b, given the sums over its contacts (force ``fc``, torque, stress
+        ``s``, contacts, sliding ones): the active force, the force, torque, contacts and
+        delta_Z stored, the second half kick (in a real step), and the grain's terms of the
+        per-block partial sums (f64 whatever the precision)."""
+        f64 = ti.f64
+        ri = self.x[b, i]
+        ui, _, wi = self._velocities(b, i, advance)
+        mi = self.mass[b, i]
+        f = fc
+        fa = ti.cast(self.force_now[b], self.real)
+        va = ti.Vector.zero(f64, 8)   # e^a r^b: unwrapped r, r since the start
+        if fa != 0.0:
+            e = self.axis[b, i]
+            f += fa * e
+            ed = ti.cast(e, f64)
+            r = self.unwrapped(b, i, ri)
+            q = r - self.x_start[b, i]
+            va = ti.Vector([ed[0] * r[0], ed[0] * r[1], ed[1] * r[0], ed[1] * r[1],
+                            ed[0] * q[0], ed[0] * q[1], ed[1] * q[0], ed[1] * q[1]])
+        self.force[b, i] = f
+        self.torque[b, i] = tq
+        if ti.static(advance):
+            dt = ti.cast(self.time_step[None], self.real)
+            self.u[b, i] = ui + 0.5 * dt * f / mi
+            self.omega[b, i] = wi + 0.5 * dt * tq / self.inertia[b, i]
+        self.contacts[b, i] = z
+        self.sliding[b, i] = sl
+        zeta = 0.0
+        if z > 0:
+            zeta = sl / z
+        self.delta_z[b, i] = 3.0 + zeta - z
+        # non-affine-frame velocity w = u - gamma_dot y x (v_cm removed in phase 7)
+        w = ti.cast(self.u[b, i], f64)
+        w[0] -= self.shear_rate[b] * ri[1]
+        m, sd = ti.cast(mi, f64), ti.cast(s, f64)
+        return ti.Vector([
+            sd[0], sd[1], sd[2], sd[3], ti.cast(z, f64), ti.cast(sl, f64),
+            m * w[0], m * w[1], m * w[0] * w[0], m * w[0] * w[1], m * w[1] * w[1],
+            ti.cast(self.inertia[b, i] * self.omega[b, i] ** 2, f64),
+            va[0], va[1], va[2], va[3], va[4], va[5], va[6], va[7],
+        ])

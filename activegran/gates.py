@@ -93,9 +93,8 @@ class Gates:
         lines, the waiting tasks reading only the second."""
         if ti.atomic_add(self.sync[SYNC_ARRIVED], 1) == (passed + 1) * self.tasks - 1:
             if ti.static(serial == "box"):
-                # the totals of every system, then the box of every system: in one loop body
-                # fast math fused the two in registers and rounded the barostat's total stress
-                # differently from the other modes; in two loops the box reads them back
+                # the totals of every system, then the box of every system (in one loop
+                # body fast math, since turned off, had fused the two in registers)
                 for b in range(self.B):
                     self._totals(b)
                 for b in range(self.B):

@@ -16,8 +16,11 @@ engine's step (engine phases 3-5):
   index, each slot storing the image ``(k, m)`` of its partner, and the tangential history of
   pairs that stay listed carried over.
 
-Between builds, :meth:`pair` gives ``r_ij`` through the stored image: exactly ``-r_ji`` from
-the other side, so each pair is evaluated identically from both sides.
+Between builds, :meth:`pair` gives ``r_ij`` through the stored image (exactly ``-r_ji`` from
+the other side), and :meth:`seen_from` the partner's view of the same pair.  Rows are
+symmetric (a pair within reach is listed on both sides); :meth:`mirror` finds, for the pairs
+a grain evaluates once (its partners above it), the partner's slot of the pair, where the
+history is written too.
 """
 
 import math
@@ -68,6 +71,12 @@ class NeighbourList:
         self.nb_k_new = ti.field(i8, shape=(B, N, self.C))
         self.nb_m_new = ti.field(i8, shape=(B, N, self.C))
         self.xi_new = ti.field(real, shape=(B, N, self.C))
+        # derived from the rows (not state: recomputed when missing): the first slot of each
+        # row whose partner is above the grain, the slot of the grain in that partner's row,
+        # and whether a system's are those of its present rows
+        self.half = ti.field(i32, shape=(B, N))
+        self.mirror_slot = ti.field(i8, shape=(B, N, self.C))
+        self.mirrored = per_system(i32)
         self.cell_n = ti.field(i32, shape=(B, self.cells))
         self.cell_p = ti.field(i32, shape=(B, self.cells, self.cell_cap))
         self.need_rebuild = per_system(i32)
@@ -80,10 +89,18 @@ class NeighbourList:
         self.max_disp2 = per_system(f64)    # largest |disp|^2 since the build
         self._geo = taichi_funcs()
 
+    DERIVED = ("half", "mirror_slot", "mirrored")
+
     def fields(self) -> dict:
+        """The lists' state (what a checkpoint keeps), without what :meth:`mirror` derives."""
         from taichi.lang.field import Field
 
-        return {k: v for k, v in vars(self).items() if isinstance(v, Field)}
+        return {k: v for k, v in vars(self).items()
+                if isinstance(v, Field) and k not in self.DERIVED}
+
+    def forget_mirrors(self):
+        """The rows were loaded from outside: :meth:`mirror` them again before use."""
+        self.mirrored.fill(0)
 
     @ti.func
     def moved(self, b, i, d):
@@ -112,6 +129,7 @@ class NeighbourList:
             )
             if ti.static(force_rebuild) or moved > self.skin:
                 self.need_rebuild[b] = 1
+                self.mirrored[b] = 0
                 self.max_disp2[b] = 0.0
                 wrapped = self._geo.wrap_offset(e.offset[b], e.lx[b])
                 turns = ti.cast(ti.round((e.offset[b] - wrapped) / e.lx[b]), ti.i32)
@@ -205,6 +223,38 @@ class NeighbourList:
         mm = ti.cast(self.nb_m[b, i, k], ti.f64)
         dr = self._geo.image_displacement(ri, e.x[b, j], kk, mm, box[0], box[1], box[2])
         return j, ti.cast(dr, e.real), ti.cast(kk, e.real)
+
+    @ti.func
+    def mirror(self, b):
+        """For each row of system b the first slot whose partner is above the grain, and for
+        each such slot the slot of the grain in its partner's row (lists are symmetric: a
+        pair within reach is listed on both sides)."""
+        for i in range(self.e.N):
+            n = self.nb_n[b, i]
+            h = n
+            for k in range(n):   # rows are sorted by partner
+                if h == n and self.nb[b, i, k] > i:
+                    h = k
+            self.half[b, i] = h
+            for k in range(h, n):
+                j = self.nb[b, i, k]
+                at = 0
+                for q in range(self.nb_n[b, j]):
+                    if self.nb[b, j, q] == i:
+                        at = q
+                self.mirror_slot[b, i, k] = ti.cast(at, ti.i8)
+        self.mirrored[b] = 1
+
+    @ti.func
+    def seen_from(self, b, i, k, box):
+        """r_j - r_i of the partner j of slot k of grain i, through the image of i that j's
+        row stores (the negated one): the number :meth:`pair` gives for j's slot of i."""
+        e = self.e
+        j = self.nb[b, i, k]
+        kk = -ti.cast(self.nb_k[b, i, k], ti.f64)
+        mm = -ti.cast(self.nb_m[b, i, k], ti.f64)
+        dr = self._geo.image_displacement(e.x[b, j], e.x[b, i], kk, mm, box[0], box[1], box[2])
+        return ti.cast(dr, e.real)
 
     @ti.func
     def build(self, b, i):

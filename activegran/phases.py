@@ -136,8 +136,7 @@ class Phases(ForcePhase, Gates):
         self.u = ti.Vector.field(2, real, shape=(B, N))       # velocity at integer steps
         self.theta = ti.field(f64, shape=(B, N))
         # the body axis e_i = (cos theta_i, sin theta_i), turned with theta every step of an
-        # active system (its active force reads it: no trigonometry a step); set from theta
-        # by refresh(), which the start of the shear calls
+        # active system (no trigonometry a step); set from theta by refresh() (shear onset)
         self.axis = ti.Vector.field(2, real, shape=(B, N))
         self.omega = ti.field(real, shape=(B, N))
         self.force = ti.Vector.field(2, real, shape=(B, N))   # contacts + active
@@ -146,6 +145,7 @@ class Phases(ForcePhase, Gates):
         self.contacts = ti.field(i32, shape=(B, N))           # Z_i
         self.sliding = ti.field(i32, shape=(B, N))            # sliding contacts of i
         self.delta_z = ti.field(real, shape=(B, N))           # 3 + zeta_i - Z_i
+        self.pair_stress = ti.Vector.field(4, real, shape=(B, N))   # scratch of phase 6
         # unwrapped position x + n_x a_1 + n_y a_2 on the image lattice a_1 = (L_x, 0),
         # a_2 = (D, L_y) that moves with the flow (D: the offset, unwrapped): the image
         # counts (n_x, n_y), and the unwrapped position when the shear began

@@ -31,16 +31,15 @@ ROUNDS, STEPS, N = 12, 400, 1000
 
 def trig_engine():
     """Engine with the force loop and drift of before (the variant compared)."""
-    forces = textwrap.dedent(inspect.getsource(ForcePhase._forces)).replace(
+    finish = textwrap.dedent(inspect.getsource(ForcePhase._finish)).replace(
         "e = self.axis[b, i]",
         "e = ti.Vector([ti.cos(self.theta[b, i]), ti.sin(self.theta[b, i])])")
     drift = textwrap.dedent(inspect.getsource(Phases._drift)).replace(
         "if self.force_target[b] != 0.0:", "if False:")
-    assert "ti.cos(self.theta" in forces and "if False:" in drift, "the engine changed"
+    assert "ti.cos(self.theta" in finish and "if False:" in drift, "the engine changed"
     tmp = Path(tempfile.mkdtemp())
     (tmp / "trig_variant.py").write_text(
-        "import taichi as ti\nfrom activegran.contact import arm_share, law_from, pair_force, "
-        "touching\nfrom activegran.phases import turned\n" + forces + "\n" + drift)
+        "import taichi as ti\nfrom activegran.phases import turned\n" + finish + "\n" + drift)
     sys.path.insert(0, str(tmp))
     import trig_variant
 
@@ -48,7 +47,7 @@ def trig_engine():
     class Trig(em.Engine):
         pass
 
-    Trig._forces = trig_variant._forces
+    Trig._finish = trig_variant._finish
     Trig._drift = trig_variant._drift
     return Trig
 

@@ -49,9 +49,8 @@ def test_numpy_and_kernel_twins_agree_bitwise_on_sheared_boxes():
     kw = np.floor((ri[:, 1] + 0.5 * ly) / ly)
     np.testing.assert_array_equal(out[:, 0:2], dr)
     np.testing.assert_array_equal(out[:, 2], k)
-    # through a given image the kernel may fuse a multiply and a subtraction (fast math):
-    # the same numbers to rounding, not always to the bit
-    np.testing.assert_allclose(out[:, 3:5], di, rtol=1e-14, atol=1e-14 * np.abs(off).max())
+    # IEEE arithmetic in the kernels (no fast math): the same bits as numpy
+    np.testing.assert_array_equal(out[:, 3:5], di)
     np.testing.assert_array_equal(out[:, 5:7], w)
     np.testing.assert_array_equal(out[:, 7], kw)
     np.testing.assert_array_equal(out[:, 8], geometry.wrap_offset(off, lx))

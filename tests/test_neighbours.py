@@ -93,3 +93,57 @@ def test_initial_grains_are_numbered_in_space_order(n):
     drawn = preparation.draw_diameters(rng, n, cfg.system.diameter_min, cfg.system.diameter_max)
     np.testing.assert_array_equal(np.sort(state["diameter"]), np.sort(drawn))
     np.testing.assert_allclose(state["mass"], cfg.system.density * np.pi * state["diameter"] ** 2 / 4)
+
+
+def sheared_engine(n=60, seed=5):
+    """A dense, sheared system of n grains in a small box, crowded at the sheared edges (pairs
+    through the Lees-Edwards image), stepped by one thread a system (each pair once)."""
+    rng = np.random.default_rng(seed)
+    side = np.sqrt(n * 0.95)
+    x = rng.uniform(-side / 2, side / 2, size=(n, 2))
+    x[:8, 1] = rng.uniform(side / 2 - 0.6, side / 2, 8)
+    x[8:16, 1] = rng.uniform(-side / 2, -side / 2 + 0.6, 8)
+    e = make_engine(x, rng.normal(0, 0.05, (n, 2)), rng.uniform(0.8, 1.2, n), (side, side),
+                    shear_rate=0.05, friction=0.5, offset=0.3 * side, skin=SKIN, capacity=48,
+                    restitution=0.5)
+    assert e.parallel == "systems"
+    return e
+
+
+def test_mirror_slots_find_each_pair_in_the_partners_row():
+    """Each pair is evaluated once, by its lower grain (engine.parallel = systems): its row's
+    first slot above the grain and, for each of those, the slot of the pair in the partner's
+    row, where the same history is written."""
+    e = sheared_engine()
+    e.advance(200)
+    nl = e.neighbours
+    nb, cnt = nl.nb.to_numpy()[0], nl.nb_n.to_numpy()[0]
+    half, mirror, xi = nl.half.to_numpy()[0], nl.mirror_slot.to_numpy()[0], nl.xi.to_numpy()[0]
+    assert nl.mirrored.to_numpy()[0] == 1 and nl.rebuilds.to_numpy()[0] > 1
+    touching = 0
+    for i in range(len(cnt)):
+        row = list(nb[i, : cnt[i]])
+        assert half[i] == next((k for k, j in enumerate(row) if j > i), cnt[i])
+        for k in range(half[i], cnt[i]):
+            j, m = nb[i, k], mirror[i, k]
+            assert m < cnt[j] and nb[j, m] == i
+            assert xi[j, m] == xi[i, k]
+            touching += xi[i, k] != 0.0
+    assert touching > 10   # histories to compare
+
+
+def test_restoring_a_state_into_an_engine_that_ran_on_replays_its_steps():
+    """A snapshot restored into the same engine after it ran on (its rows and their mirror
+    slots have changed since) gives the steps that followed the snapshot, bit for bit."""
+    e = sheared_engine()
+    e.advance(50)
+    state = e.snapshot()
+    e.advance(300)
+    first = e.snapshot()
+    e.advance(300)
+    e.restore(state)
+    e.advance(300)
+    again = e.snapshot()
+    assert e.neighbours.rebuilds.to_numpy()[0] > state["rebuilds"][0] + 1
+    for key in ("x", "u", "omega", "xi"):
+        np.testing.assert_array_equal(again[key], first[key], err_msg=key)
