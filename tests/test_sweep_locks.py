@@ -445,3 +445,38 @@ def test_run_file_open_for_writing_elsewhere_is_in_use_not_failed(tmp_path, monk
     finally:
         writer.kill()
         writer.wait()
+
+
+def test_leftovers_of_points_not_in_the_sweep_are_kept_and_named(tmp_path):
+    """A killed sweep's partial files and checkpoints are removed when their points are this
+    sweep's (they are redone), kept when they are not: another sweep file's, or one written by
+    an activegran whose configs had other keys (a new config key changes every point's id)."""
+    import json
+
+    import h5py
+
+    from activegran.sweep.runner import _clear_stale
+
+    s = sweep.load(write_sweep(tmp_path, GOOD))
+    points = tmp_path / "points"
+    points.mkdir()
+    a, b = s.points[0], s.points[1]
+
+    def checkpoint(name, tomls):
+        with h5py.File(points / name, "w") as f:
+            f.attrs["configs"] = json.dumps(tomls)
+        return points / name
+
+    redone = [points / f"{a.id}.h5.part", checkpoint("group-000000000000.ckpt", [a.toml, b.toml])]
+    redone[0].write_bytes(b"an earlier grouping's")
+    damaged = points / "group-111111111111.ckpt"
+    damaged.write_bytes(b"not hdf5")
+    (points / "x.h5.tmp").write_bytes(b"")
+    other = a.toml + "\n# another activegran's config\n"
+    foreign = [points / "I0.1_A0_0123456789ab.h5.part",
+               checkpoint("group-222222222222.ckpt", [other])]
+    foreign[0].write_bytes(b"another sweep's point")
+    kept = _clear_stale(points, [[a, b]], {}, {p.id for p in s.points})
+    assert sorted(kept) == sorted(f.name for f in foreign)
+    assert all(f.exists() for f in foreign)
+    assert not any(f.exists() for f in [*redone, damaged, points / "x.h5.tmp"])

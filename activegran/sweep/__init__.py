@@ -56,7 +56,10 @@ says and a summary with every index column finite.  Anything else found under
 that name (truncated, garbage, killed mid-write) is reported by name, moved aside
 to ``<id>.h5.corrupt-<n>`` and redone; a run that fails is kept as
 ``<id>.h5.failed-<n>``.  Re-running the command resumes: finished points are
-never redone.
+never redone.  A killed sweep's partial files and group checkpoints are resumed or,
+for its own points planned in other groups, removed; those of points that are not
+the sweep's (another sweep file's, or an activegran version's whose configs had
+other keys) are kept and named in a note.
 
 One sweep at a time: ``DIR/.sweep.lock`` is held (an exclusive ``flock``) by the
 sweep process (with Slurm, the submitting one) and says who holds it

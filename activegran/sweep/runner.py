@@ -146,11 +146,15 @@ class _Output:
             print(msg, file=sys.stderr, flush=True)
 
 
-def _clear_stale(points_dir: Path, groups, held=None):
+def _clear_stale(points_dir: Path, groups, held=None, ours=()) -> list[str]:
     """A killed sweep's leftovers: partial files and checkpoints of groups planned again
-    with the same points are kept (the group continues from its checkpoint), the rest
-    removed (their points are redone).  The files of groups another process holds
-    (``held``: :func:`held_groups`) are left alone; free group locks are removed."""
+    with the same points are kept (the group continues from its checkpoint), those of this
+    sweep's other points removed (their points are redone).  The files of groups another
+    process holds (``held``: :func:`held_groups`) are left alone; free group locks are
+    removed.  Partial files and checkpoints of points that are not this sweep's (``ours``:
+    the ids of all its points) are kept: another sweep file's, or an activegran version's
+    whose configs had other keys (a point's id hashes its whole config).  Returns their
+    names."""
     keep = set()
     for g in groups:
         ckpt = group_checkpoint(points_dir, [p.id for p in g])
@@ -161,15 +165,44 @@ def _clear_stale(points_dir: Path, groups, held=None):
         keep.update({lock.name, lock.with_suffix(".ckpt").name})
         keep.update(f"{pid}.h5{ext}" for pid in holder.get("points", "").split(",") if pid
                     for ext in (".part", ".part.new"))
+    digests = {pid.rsplit("_", 1)[-1] for pid in ours}
+    foreign = []
     for stale in sorted([*points_dir.glob("*.h5.part"), *points_dir.glob("group-*.ckpt"),
                          *points_dir.glob("*.tmp"), *points_dir.glob("*.new")]):
-        if stale.name not in keep:
+        if stale.name in keep:
+            continue
+        theirs = _point_digests(stale)
+        if theirs and not theirs & digests:
+            foreign.append(stale.name)
+        else:
             stale.unlink(missing_ok=True)
     for lock in sorted(points_dir.glob("group-*.lock")):
         if lock.name not in keep:
             fd = _take(lock, "", 0.0)    # free: its holder is gone (held now: not stale)
             if fd is not None:
                 _drop(lock, fd)
+    return foreign
+
+
+def _point_digests(path: Path) -> set[str]:
+    """The config digests of the points a leftover file belongs to: from the name of a
+    partial run file (``<id>.h5.part``), from the configs of a readable group checkpoint;
+    empty for anything else (temporary files, damaged checkpoints)."""
+    import hashlib
+    import json
+
+    if path.name.endswith((".h5.part", ".h5.part.new")):
+        return {path.name.split(".h5.part")[0].rsplit("_", 1)[-1]}
+    if path.suffix != ".ckpt":
+        return set()
+    try:
+        import h5py
+
+        with h5py.File(path, "r") as f:
+            configs = json.loads(f.attrs["configs"])
+        return {hashlib.sha256(text.encode()).hexdigest()[:12] for text in configs}
+    except (OSError, KeyError, ValueError, TypeError):
+        return set()
 
 
 def _make_executor(opts: SweepOptions, directory: Path, workers: int):
@@ -189,7 +222,15 @@ def _run_points(todo, points_dir, opts, rows, report, index, progress, out: _Out
         workers = opts.workers or cores
         threads = opts.threads or max(1, cores // workers)
     groups = plan_groups(todo, opts.batch, workers, opts.order)
-    _clear_stale(points_dir, groups, held)
+    foreign = _clear_stale(points_dir, groups, held, {*rows, *(p.id for p in todo)})
+    if foreign:
+        note = (f"kept {len(foreign)} partial file(s) or checkpoint(s) of points not in this "
+                f"sweep ({', '.join(foreign[:3])}{', ...' if len(foreign) > 3 else ''}): "
+                "another sweep file's, or written by an activegran whose configs had other "
+                "keys (a point's id hashes its whole config); resume them with that file or "
+                "version, or delete them")
+        report.notes.append(note)
+        out.say(note)
     by_id = {p.id: p for p in todo}
     tasks = [(str(points_dir), [(p.id, p.toml) for p in g], threads) for g in groups]
     executor = _make_executor(opts, directory, workers)
