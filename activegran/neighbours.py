@@ -75,7 +75,7 @@ class NeighbourList:
         # row whose partner is above the grain, the slot of the grain in that partner's row,
         # and whether a system's are those of its present rows
         self.half = ti.field(i32, shape=(B, N))
-        self.mirror_slot = ti.field(i8, shape=(B, N, self.C))
+        self.mirror_slot = ti.field(ti.i16, shape=(B, N, self.C))   # capacity <= 1024
         self.mirrored = per_system(i32)
         self.cell_n = ti.field(i32, shape=(B, self.cells))
         self.cell_p = ti.field(i32, shape=(B, self.cells, self.cell_cap))
@@ -242,7 +242,7 @@ class NeighbourList:
                 for q in range(self.nb_n[b, j]):
                     if self.nb[b, j, q] == i:
                         at = q
-                self.mirror_slot[b, i, k] = ti.cast(at, ti.i8)
+                self.mirror_slot[b, i, k] = ti.cast(at, ti.i16)
         self.mirrored[b] = 1
 
     @ti.func

@@ -95,7 +95,7 @@ def test_initial_grains_are_numbered_in_space_order(n):
     np.testing.assert_allclose(state["mass"], cfg.system.density * np.pi * state["diameter"] ** 2 / 4)
 
 
-def sheared_engine(n=60, seed=5):
+def sheared_engine(n=60, seed=5, skin=SKIN, capacity=48):
     """A dense, sheared system of n grains in a small box, crowded at the sheared edges (pairs
     through the Lees-Edwards image), stepped by one thread a system (each pair once)."""
     rng = np.random.default_rng(seed)
@@ -104,20 +104,23 @@ def sheared_engine(n=60, seed=5):
     x[:8, 1] = rng.uniform(side / 2 - 0.6, side / 2, 8)
     x[8:16, 1] = rng.uniform(-side / 2, -side / 2 + 0.6, 8)
     e = make_engine(x, rng.normal(0, 0.05, (n, 2)), rng.uniform(0.8, 1.2, n), (side, side),
-                    shear_rate=0.05, friction=0.5, offset=0.3 * side, skin=SKIN, capacity=48,
-                    restitution=0.5)
+                    shear_rate=0.05, friction=0.5, offset=0.3 * side, skin=skin,
+                    capacity=capacity, restitution=0.5, max_box=(side + 1, side + 1))
     assert e.parallel == "systems"
     return e
 
 
-def test_mirror_slots_find_each_pair_in_the_partners_row():
+@pytest.mark.parametrize("n, skin, capacity", [(60, SKIN, 48), (400, 6.0, 256)])
+def test_mirror_slots_find_each_pair_in_the_partners_row(n, skin, capacity):
     """Each pair is evaluated once, by its lower grain (engine.parallel = systems): its row's
     first slot above the grain and, for each of those, the slot of the pair in the partner's
-    row, where the same history is written."""
-    e = sheared_engine()
+    row, where the same history is written; also in rows of more than 127 partners (a wide
+    skin: slot numbers beyond a byte)."""
+    e = sheared_engine(n, skin=skin, capacity=capacity)
     e.advance(200)
     nl = e.neighbours
     nb, cnt = nl.nb.to_numpy()[0], nl.nb_n.to_numpy()[0]
+    assert cnt.max() <= capacity and (capacity < 128 or cnt.max() > 128)
     half, mirror, xi = nl.half.to_numpy()[0], nl.mirror_slot.to_numpy()[0], nl.xi.to_numpy()[0]
     assert nl.mirrored.to_numpy()[0] == 1 and nl.rebuilds.to_numpy()[0] > 1
     touching = 0
