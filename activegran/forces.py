@@ -67,6 +67,19 @@ class ForcePhase:
                          step_dt=step_dt)
 
     @ti.func
+    def _stress_term(self, f, dr):
+        """A pair's term f^a r^b of the contact stress, from its lower grain's f and r (the
+        same from the other side)."""
+        return ti.Vector([f[0] * dr[0], f[0] * dr[1], f[1] * dr[0], f[1] * dr[1]])
+
+    @ti.func
+    def _store_partials(self, b, blk, acc, ovl):
+        """Block blk's partial sums and its largest overlap (totalled in phase 7)."""
+        for q in ti.static(range(self.nraw)):
+            self.partial[b, blk, q] = acc[q]
+        self.partial_overlap[b, blk] = ovl
+
+    @ti.func
     def _forces(self, b, blk, advance: ti.template()):
         """Phases 5 and 6 of block blk of system b: the block's Verlet rows where the system
         rebuilds (:meth:`NeighbourList.build`), then forces from both sides of each pair and
@@ -108,8 +121,7 @@ class ForcePhase:
                         else:
                             f -= flo
                             tq -= moment_hi
-                        s += ti.Vector([flo[0] * dr_lo[0], flo[0] * dr_lo[1],
-                                        flo[1] * dr_lo[0], flo[1] * dr_lo[1]])
+                        s += self._stress_term(flo, dr_lo)
                         z += 1
                         sl += sliding
                         ovl = ti.max(ovl, ti.cast(overlap, ti.f64))
@@ -118,17 +130,17 @@ class ForcePhase:
                     elif xi != 0.0:  # the contact has ended: its history goes
                         nl.xi[b, i, k] = 0.0
                 acc += self._finish(b, i, f, tq, s, z, sl, advance)
-            for q in ti.static(range(self.nraw)):
-                self.partial[b, blk, q] = acc[q]
-            self.partial_overlap[b, blk] = ovl
+            self._store_partials(b, blk, acc, ovl)
 
     @ti.func
     def _forces_once(self, b):
         """Phases 5 and 6 of a real step of system b on one thread: every row where the system
         rebuilds, the rows' mirror slots where they are not known
-        (:meth:`NeighbourList.mirror`), then each pair once from its lower grain (its terms
-        added to both grains' sums, in the order of each grain's row) and :meth:`_finish`
-        per block, with the per-block partial sums of :meth:`_forces`."""
+        (:meth:`NeighbourList.mirror`), then each pair once from its lower grain, its terms
+        added to both grains' sums in the order of each grain's row.  A grain's sums are
+        complete once its own pairs are done (the terms of its lower partners came first), so
+        :meth:`_finish` follows at once, block by block, as in :meth:`_forces`; the kick it
+        gives changes nothing a later pair reads (half-step and predicted velocities)."""
         nl = self.neighbours
         for i in range(self.N):
             nl.build(b, i)
@@ -137,62 +149,50 @@ class ForcePhase:
         if self.running[b]:
             box = nl.box(b)
             c = self._constants(b, True)
-            ovl = ti.cast(0.0, ti.f64)
             for i in range(self.N):
                 self.force[b, i] = ti.Vector([0.0, 0.0])
                 self.torque[b, i] = 0.0
                 self.pair_stress[b, i] = ti.Vector([0.0, 0.0, 0.0, 0.0])
                 self.contacts[b, i] = 0
                 self.sliding[b, i] = 0
-            for i in range(self.N):
-                ri = self.x[b, i]
-                radius_i = 0.5 * self.diameter[b, i]
-                f = self.force[b, i]
-                tq = self.torque[b, i]
-                s = self.pair_stress[b, i]
-                z = self.contacts[b, i]
-                sl = self.sliding[b, i]
-                for k in range(nl.half[b, i], nl.nb_n[b, i]):
-                    j, dr, kimg = nl.pair(b, i, k, ri, box)
-                    radius_j = 0.5 * self.diameter[b, j]
-                    xi = nl.xi[b, i, k]
-                    if touching(dr, radius_i + radius_j):
-                        fij, moment_i, moment_j, xi, sliding, overlap = self._pair(
-                            b, i, j, dr, kimg, xi, c, True)
-                        sij = ti.Vector([fij[0] * dr[0], fij[0] * dr[1],
-                                         fij[1] * dr[0], fij[1] * dr[1]])
-                        f += fij
-                        tq -= moment_i
-                        s += sij
-                        z += 1
-                        sl += sliding
-                        # plain stores (one thread a system): += on a field is an atomic
-                        self.force[b, j] = self.force[b, j] - fij
-                        self.torque[b, j] = self.torque[b, j] - moment_j
-                        self.pair_stress[b, j] = self.pair_stress[b, j] + sij
-                        self.contacts[b, j] = self.contacts[b, j] + 1
-                        self.sliding[b, j] = self.sliding[b, j] + sliding
-                        ovl = ti.max(ovl, ti.cast(overlap, ti.f64))
-                        nl.xi[b, i, k] = xi
-                        nl.xi[b, j, ti.cast(nl.mirror_slot[b, i, k], ti.i32)] = xi
-                    elif xi != 0.0:  # the contact has ended: its history goes
-                        nl.xi[b, i, k] = 0.0
-                        nl.xi[b, j, ti.cast(nl.mirror_slot[b, i, k], ti.i32)] = 0.0
-                self.force[b, i] = f
-                self.torque[b, i] = tq
-                self.pair_stress[b, i] = s
-                self.contacts[b, i] = z
-                self.sliding[b, i] = sl
             for blk in range(self.NB):
+                ovl = ti.cast(0.0, ti.f64)
                 acc = ti.Vector.zero(ti.f64, self.nraw)
                 for i in range(blk * self.BS, ti.min((blk + 1) * self.BS, self.N)):
-                    acc += self._finish(b, i, self.force[b, i], self.torque[b, i],
-                                        self.pair_stress[b, i], self.contacts[b, i],
-                                        self.sliding[b, i], True)
-                for q in ti.static(range(self.nraw)):
-                    self.partial[b, blk, q] = acc[q]
-                self.partial_overlap[b, blk] = ti.cast(0.0, ti.f64)
-            self.partial_overlap[b, 0] = ovl
+                    ri = self.x[b, i]
+                    radius_i = 0.5 * self.diameter[b, i]
+                    f = self.force[b, i]
+                    tq = self.torque[b, i]
+                    s = self.pair_stress[b, i]
+                    z = self.contacts[b, i]
+                    sl = self.sliding[b, i]
+                    for k in range(nl.half[b, i], nl.nb_n[b, i]):
+                        j, dr, kimg = nl.pair(b, i, k, ri, box)
+                        radius_j = 0.5 * self.diameter[b, j]
+                        xi = nl.xi[b, i, k]
+                        if touching(dr, radius_i + radius_j):
+                            fij, moment_i, moment_j, xi, sliding, overlap = self._pair(
+                                b, i, j, dr, kimg, xi, c, True)
+                            sij = self._stress_term(fij, dr)
+                            f += fij
+                            tq -= moment_i
+                            s += sij
+                            z += 1
+                            sl += sliding
+                            # plain stores (one thread a system): += on a field is an atomic
+                            self.force[b, j] = self.force[b, j] - fij
+                            self.torque[b, j] = self.torque[b, j] - moment_j
+                            self.pair_stress[b, j] = self.pair_stress[b, j] + sij
+                            self.contacts[b, j] = self.contacts[b, j] + 1
+                            self.sliding[b, j] = self.sliding[b, j] + sliding
+                            ovl = ti.max(ovl, ti.cast(overlap, ti.f64))
+                            nl.xi[b, i, k] = xi
+                            nl.xi[b, j, ti.cast(nl.mirror_slot[b, i, k], ti.i32)] = xi
+                        elif xi != 0.0:  # the contact has ended: its history goes
+                            nl.xi[b, i, k] = 0.0
+                            nl.xi[b, j, ti.cast(nl.mirror_slot[b, i, k], ti.i32)] = 0.0
+                    acc += self._finish(b, i, f, tq, s, z, sl, True)
+                self._store_partials(b, blk, acc, ovl)
 
     @ti.func
     def _finish(self, b, i, fc, tq, s, z, sl, advance: ti.template()):
