@@ -119,6 +119,17 @@ def peek(path) -> dict | None:
         return None
 
 
+def stored_configs(path) -> list[str] | None:
+    """The config TOML texts a checkpoint holds (cheap: no arrays, no check of its kind or
+    schema: whatever activegran version wrote it), or None if it has none readable."""
+    h5py = _h5py()
+    try:
+        with h5py.File(path, "r") as f:
+            return list(json.loads(f.attrs["configs"]))
+    except (OSError, KeyError, ValueError, TypeError):
+        return None
+
+
 def describe(run_file) -> str:
     """One line on a run file's state: complete, resumable, truncated or failed."""
     from .io import open_run

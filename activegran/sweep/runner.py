@@ -12,7 +12,7 @@ from .executors import LocalExecutor, SlurmExecutor, cpu_count
 from .groups import plan_groups
 from .index import _set_aside, index_row, inspect_run_file, write_index
 from .locks import _drop, _held_after_wait, _in_use, _lock, _take, group_checkpoint
-from .spec import Point, Sweep, SweepError, SweepOptions
+from .spec import Point, Sweep, SweepError, SweepOptions, config_digest, id_digest
 from .worker import run_group
 
 
@@ -165,7 +165,7 @@ def _clear_stale(points_dir: Path, groups, held=None, ours=()) -> list[str]:
         keep.update({lock.name, lock.with_suffix(".ckpt").name})
         keep.update(f"{pid}.h5{ext}" for pid in holder.get("points", "").split(",") if pid
                     for ext in (".part", ".part.new"))
-    digests = {pid.rsplit("_", 1)[-1] for pid in ours}
+    digests = {id_digest(pid) for pid in ours}
     foreign = []
     for stale in sorted([*points_dir.glob("*.h5.part"), *points_dir.glob("group-*.ckpt"),
                          *points_dir.glob("*.tmp"), *points_dir.glob("*.new")]):
@@ -188,21 +188,13 @@ def _point_digests(path: Path) -> set[str]:
     """The config digests of the points a leftover file belongs to: from the name of a
     partial run file (``<id>.h5.part``), from the configs of a readable group checkpoint;
     empty for anything else (temporary files, damaged checkpoints)."""
-    import hashlib
-    import json
+    from ..checkpoint import stored_configs
 
     if path.name.endswith((".h5.part", ".h5.part.new")):
-        return {path.name.split(".h5.part")[0].rsplit("_", 1)[-1]}
+        return {id_digest(path.name.split(".h5.part")[0])}
     if path.suffix != ".ckpt":
         return set()
-    try:
-        import h5py
-
-        with h5py.File(path, "r") as f:
-            configs = json.loads(f.attrs["configs"])
-        return {hashlib.sha256(text.encode()).hexdigest()[:12] for text in configs}
-    except (OSError, KeyError, ValueError, TypeError):
-        return set()
+    return {config_digest(text) for text in stored_configs(path) or ()}
 
 
 def _make_executor(opts: SweepOptions, directory: Path, workers: int):

@@ -67,9 +67,19 @@ class Sweep:
 
 
 def point_id(cfg: Config) -> str:
-    """``I<I>_A<A>_<first 12 hex of sha256(config TOML)>``: stable, readable, unique."""
-    digest = hashlib.sha256(cfg.to_toml().encode()).hexdigest()[:12]
+    """``I<I>_A<A>_<config_digest>``: stable, readable, unique."""
+    digest = config_digest(cfg.to_toml())
     return f"I{cfg.flow.inertial_number:g}_A{cfg.flow.activity:g}_{digest}"
+
+
+def config_digest(toml: str) -> str:
+    """The first 12 hex digits of the sha256 of a config TOML text: the end of a point's id."""
+    return hashlib.sha256(toml.encode()).hexdigest()[:12]
+
+
+def id_digest(pid: str) -> str:
+    """The :func:`config_digest` a point id ends with."""
+    return pid.rsplit("_", 1)[-1]
 
 
 def _flatten(table: dict, where: str) -> dict:
