@@ -304,6 +304,8 @@ class Engine(Phases):
             self.x_start[b, i] = self.x[b, i]
 
     # ------------------------------------------------------------------ checkpoints
+    SCRATCH = ("sync", "pair_stress")   # not state: rewritten before they are read
+
     def fields(self) -> dict:
         """Every Taichi field of the engine and its neighbour list by attribute name:
         together, its whole state (names as before the neighbour list had its own class, so
@@ -311,7 +313,7 @@ class Engine(Phases):
         from taichi.lang.field import Field
 
         own = {k: v for k, v in vars(self).items()
-               if isinstance(v, Field) and k not in ("sync", "pair_stress")}
+               if isinstance(v, Field) and k not in self.SCRATCH}
         return {**own, **self.neighbours.fields()}
 
     def snapshot(self) -> dict:
