@@ -144,6 +144,9 @@ def describe(run_file) -> str:
         n = g["diameter"].shape[0]
         samples = obs["mu/value"].shape[0] if "mu" in obs else 0
         strain = float(obs["strain/value"][-1]) if samples and "strain" in obs else 0.0
+        summary = f["summary"] if "summary" in f else None
+        verdicts = verdict_text({k: summary[k][()] for k in VERDICT_KEYS if k in summary}
+                                if summary is not None else {})
     host = peek(ckpt) if ckpt.exists() else None
     where = f"N={n}, {frames} frames, {samples} samples, strain {strain:.3g}"
     if host is not None:
@@ -151,7 +154,7 @@ def describe(run_file) -> str:
               else f"preparation step {host['prep_done']}")
         resume = f"checkpoint at {at}: activegran run --resume {run_file}"
     if status == "complete":
-        return f"{run_file}: complete; {where}"
+        return f"{run_file}: complete; {where}{'; ' + verdicts if verdicts else ''}"
     if status == "failed":
         kept = f"; last good {resume}" if host is not None else ""
         return f"{run_file}: failed ({failure or 'no reason recorded'}); {where}{kept}"
@@ -162,6 +165,25 @@ def describe(run_file) -> str:
         return (f"{run_file}: truncated ({how}, no checkpoint: rerun it); {where} "
                 f"(every frame written before the end is readable)")
     return f"{run_file}: status {status!r}; {where}"
+
+
+VERDICT_KEYS = ("stationary", "stationary_note", "homogeneous", "homogeneous_note",
+                "banded_share")
+
+
+def verdict_text(summary: dict) -> str:
+    """``stationary = true, homogeneous = false (banded from ...)``: a summary's verdicts in
+    one phrase ("" when it has none: written before they existed)."""
+    from .runfile import as_str
+
+    parts = []
+    for key in ("stationary", "homogeneous"):
+        if key not in summary:
+            continue
+        why = str(as_str(summary.get(f"{key}_note", "")) or "")
+        ok = bool(np.asarray(summary[key]))
+        parts.append(f"{key} = {str(ok).lower()}" + (f" ({why})" if why and not ok else ""))
+    return ", ".join(parts)
 
 
 def _fsync_dir(directory: Path):
@@ -195,6 +217,7 @@ def simulation_state(sim) -> dict:
         tracks.append(dict(total_steps=t.total_steps, obs_every=t.obs_every,
                            frame_every=t.frame_every, kymo_every=t.kymo_every,
                            last_acc_steps=t.last_acc_steps, done=t.done, failed=t.failed,
+                           profile_bins=t.profile_bins,
                            has_last_acc=t.last_acc is not None, sample_keys=keys))
         arrays.append(dict(
             samples=table,
@@ -231,7 +254,7 @@ def restore_simulation(sim, state: dict):
         t = Track(total_steps=meta["total_steps"], obs_every=meta["obs_every"],
                   frame_every=meta["frame_every"], kymo_every=meta["kymo_every"],
                   last_acc_steps=meta["last_acc_steps"], done=meta["done"],
-                  failed=meta["failed"])
+                  failed=meta["failed"], profile_bins=int(meta.get("profile_bins", 0)))
         t.samples = unpack_samples(meta["sample_keys"], arr["samples"])
         t.hist_x, t.hist_v = list(arr["hist_x"]), list(arr["hist_v"])
         t.dz_hist = list(arr["dz_hist"])

@@ -155,6 +155,7 @@ def _resume(args) -> int:
 
 def format_summary(s: dict, path, sim=None, note: str | None = None) -> str:
     """The closing one-screen summary of a run (``note``: how the transient was chosen)."""
+    from .checkpoint import verdict_text
     from .observables import orientation_text
 
     def pm(key, fmt=".4f"):
@@ -167,13 +168,21 @@ def format_summary(s: dict, path, sim=None, note: str | None = None) -> str:
         f"shear rate = {s['shear_rate']:.4g}/tau   dt = {s['time_step']:.3g} tau",
         f"  averaged over strain {s['strain_averaged']:.2f} ({s['samples']} samples)",
         *([f"  note: {note}"] if note else []),
+        *([f"  warning: not homogeneous: {s['homogeneous_note']}"]
+          if not s.get("homogeneous", True) and s.get("homogeneous_note") else []),
+        *([f"  warning: not stationary: {s['stationary_note']}"]
+          if not s.get("stationary", True) and s.get("stationary_note") else []),
+        f"  verdicts: {verdict_text({k: s[k] for k in ('stationary', 'homogeneous') if k in s})}"
+        f" (banded {100 * s.get('banded_share', float('nan')):.0f} % of the samples; "
+        f"autocorrelation strain of mu {s.get('mu_tau', float('nan')):.2g})",
         f"  mu          = {pm('mu')}",
         f"  phi         = {pm('phi')}",
         f"  sigma_yy/P  = {pm('sigma_yy')}",
         f"  Z           = {pm('coordination', '.3f')}",
         f"  zeta        = {pm('sliding_fraction', '.3f')}",
         f"  delta_Z     = {pm('delta_z', '.3f')}",
-        f"  delta_sigma = {pm('delta_sigma')}",
+        f"  delta_sigma = {pm('delta_sigma')}   (sigma_xx/P - 1; (sigma_xx - sigma_yy)/P = "
+        f"{pm('delta_sigma_diff')})",
         *orientation_text(s),
     ]
     if sim is not None and getattr(sim, "wall_time", None):

@@ -56,7 +56,8 @@ def from_means(mean, pressure: float) -> dict:
     ``mu = tau/P`` with the shear stress ``tau = -sigma_xy`` (positive when the packing
     resists the shear, see docs/model.md), ``mu_kinetic`` the same with the kinetic stress
     added, ``zeta`` = sliding contacts / contacts, ``delta_Z = 3 + zeta - Z``,
-    ``delta_sigma = sigma_xx / P - 1``, and the stress :func:`readings`.
+    ``delta_sigma = sigma_xx / P - 1`` (the study's), ``delta_sigma_diff = (sigma_xx -
+    sigma_yy) / P``, and the stress :func:`readings`.
     """
     v = dict(zip(INSTANT, (float(x) for x in np.asarray(mean, dtype=float))))
     z = v["coordination"]
@@ -69,6 +70,7 @@ def from_means(mean, pressure: float) -> dict:
         sigma_yy=v["sigma_yy"], kinetic_xx=v["kinetic_xx"], kinetic_xy=v["kinetic_xy"],
         kinetic_yy=v["kinetic_yy"], coordination=z, sliding_fraction=zeta,
         delta_z=3.0 + zeta - z, delta_sigma=v["sigma_xx"] / pressure - 1.0,
+        delta_sigma_diff=(v["sigma_xx"] - v["sigma_yy"]) / pressure,
         kinetic_energy=v["kinetic_energy"], rotational_energy=v["rotational_energy"],
         box_lx=v["box_lx"], box_ly=v["box_ly"],
         **readings(v, pressure),
@@ -86,7 +88,8 @@ READINGS = {"ck": ("sigma", "kinetic"), "ca": ("sigma", "active"),
 def readings(v: dict, pressure: float) -> dict:
     """For each of :data:`READINGS` R, that stress in units of the imposed pressure P:
     ``pressure_R = sigma_yy / P`` (the normal stress on the sheared planes), ``mu_R =
-    -sigma_xy / P`` and ``delta_sigma_R = (sigma_xx - sigma_yy) / P``.  Linear in the stress,
+    -sigma_xy / P``, ``delta_sigma_R = (sigma_xx - sigma_yy) / P`` and the study's own
+    ``delta_sigma_p_R = sigma_xx / P - 1`` (P the imposed pressure).  Linear in the stress,
     so their averages are the averaged stress's and always finite; the friction coefficient as
     that reading's own pressure sees it is ``mu_R / pressure_R``."""
     out = {}
@@ -95,6 +98,7 @@ def readings(v: dict, pressure: float) -> dict:
         out[f"pressure_{name}"] = yy / pressure
         out[f"mu_{name}"] = -xy / pressure
         out[f"delta_sigma_{name}"] = (xx - yy) / pressure
+        out[f"delta_sigma_p_{name}"] = xx / pressure - 1.0
     return out
 
 
@@ -152,31 +156,62 @@ def orientation_text(summary: dict) -> list[str]:
 
 # the per-sample quantities averaged with block errors in the steady state
 AVERAGED = ("mu", "phi", "coordination", "sliding_fraction", "delta_z", "delta_sigma",
-            "frac_dz2", "sigma_yy", "kinetic_yy", "mu_kinetic", "sigma_xx",
-            *(f"{q}_{r}" for r in READINGS for q in ("pressure", "mu", "delta_sigma")))
+            "delta_sigma_diff", "frac_dz2", "sigma_yy", "kinetic_yy", "mu_kinetic", "sigma_xx",
+            *(f"{q}_{r}" for r in READINGS for q in ("pressure", "mu", "delta_sigma",
+                                                      "delta_sigma_p")))
 
 
-def steady_state(cfg, track) -> dict:
+def steady_state(cfg, track, homogeneous_only: bool = False) -> dict:
     """The summary of one system (docs/model.md 6): the samples of ``track``
     (:class:`activegran.operations.Track`) after ``run.transient_strain``, averaged with
-    block-average errors over ``run.error_blocks`` blocks (``KEY``, ``KEY_err`` for each of
-    :data:`AVERAGED`), the orientation statistics of their histograms, the per-grain
-    delta_Z histogram (``dz_hist``), the strain averaged over, samples and steps."""
+    errors from blocks of a few autocorrelation times (:func:`stats.correlated_average`;
+    ``KEY``, ``KEY_err`` for each of :data:`AVERAGED`), the verdicts ``stationary`` and
+    ``homogeneous`` with their figures (:mod:`activegran.steadiness`), the orientation
+    statistics of the samples' histograms (``run.error_blocks`` blocks), the per-grain delta_Z
+    histogram (``dz_hist``), the strain averaged over, samples and steps.
+
+    ``homogeneous_only``: the averages leave out the banded episodes (the verdicts are still
+    those of the whole window) and ``strain_kept`` says how much strain that kept.
+    """
+    from . import steadiness
+
     t = track
     keep = [k for k, s in enumerate(t.samples) if s["strain"] >= cfg.run.transient_strain]
-    blocks = cfg.run.error_blocks
+    series = {key: np.array([t.samples[k].get(key, np.nan) for k in keep], dtype=float)
+              for key in set(t.samples[keep[0]]) | set(AVERAGED)} if keep else {}
+    strains = series.get("strain", np.zeros(0))
+    spacing = float(np.mean(np.diff(strains))) if len(strains) > 1 else float("nan")
     out = dict(inertial_number=cfg.flow.inertial_number, activity=cfg.flow.activity)
+    has_bands = "banded" in series and np.isfinite(series["banded"]).any()
+    if has_bands:
+        verdict = steadiness.homogeneity(strains, series)
+    else:
+        verdict = dict(homogeneous=False, homogeneous_note="no homogeneity observables in the "
+                       "samples (written before they were recorded)")
+    out.update(verdict)
+    out.update(steadiness.stationarity({k: series.get(k, np.zeros(0)) for k in steadiness.TESTED}))
+    for name in steadiness.TESTED:
+        out[f"{name}_tau"] *= spacing   # samples -> strain
+    used = np.ones(len(keep), dtype=bool)
+    if homogeneous_only and has_bands:
+        used = steadiness.homogeneous_samples(strains, series["banded"])
+        out["strain_kept"] = float(used.sum() * spacing) if len(keep) > 1 else 0.0
     for key in AVERAGED:
-        out[key], out[key + "_err"] = stats.block_average([t.samples[k][key] for k in keep],
-                                                          blocks)
+        r = stats.correlated_average(series[key][used] if keep else [])
+        out[key], out[key + "_err"] = r["mean"], r["error"]
+    for key in ("gas_fraction", "void_area", "phi_local_spread", "velocity_deviation",
+                "polarisation", "polarisation_dense"):
+        values = series.get(key, np.zeros(0))[used] if keep else np.zeros(0)
+        out[key] = float(np.nanmean(values)) if np.isfinite(values).any() else float("nan")
+    kept = [k for k, u in zip(keep, used) if u]
+    blocks = cfg.run.error_blocks
     bins = cfg.engine.histogram_bins
-    hists = {w: np.array([h[i] for i in keep]).reshape(-1, bins) for w, h in
+    hists = {w: np.array([h[i] for i in kept]).reshape(-1, bins) for w, h in
              (("x", t.hist_x), ("v", t.hist_v))}
     out.update(orientation_summary(hists["x"], hists["v"], cfg.system.particles, blocks))
-    dz = np.array([t.dz_hist[k] for k in keep]).reshape(len(keep), -1)
-    out["dz_hist"] = dz.sum(axis=0) if keep else np.zeros(len(DZ_BINS) - 1, dtype=np.int64)
-    strains = [t.samples[k]["strain"] for k in keep]
-    out["strain_averaged"] = float(strains[-1] - cfg.run.transient_strain) if strains else 0.0
-    out["samples"] = len(keep)
+    dz = np.array([t.dz_hist[k] for k in kept]).reshape(len(kept), -1)
+    out["dz_hist"] = dz.sum(axis=0) if kept else np.zeros(len(DZ_BINS) - 1, dtype=np.int64)
+    out["strain_averaged"] = float(strains[-1] - cfg.run.transient_strain) if keep else 0.0
+    out["samples"] = len(kept)
     out["steps"] = int(t.total_steps)
     return out

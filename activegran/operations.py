@@ -23,7 +23,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from . import observables
+from . import homogeneity, observables
 from .observables import DZ_BINS, DZ_NEAR_TWO  # noqa: F401 (DZ_BINS: API)
 
 
@@ -42,6 +42,7 @@ class Track:
     dz_hist: list = field(default_factory=list)
     last_acc: np.ndarray | None = None
     last_acc_steps: int = 0
+    profile_bins: int = 0    # layers of the y profiles, fixed at the first sample
     done: bool = False
     failed: str | None = None
 
@@ -62,8 +63,10 @@ class Periodic:
 
 @dataclass
 class Sampler:
-    """Interval averages of the engine's per-step observables, the orientation histograms
-    and the per-grain delta_Z histogram of the sample step (docs/model.md 6)."""
+    """Interval averages of the engine's per-step observables, the orientation histograms,
+    the per-grain delta_Z histogram and the homogeneity observables of the sample step
+    (docs/model.md 6; :mod:`activegran.homogeneity`: its scalars join the sample, its
+    profiles go to the run file)."""
 
     trigger: Periodic
     at_end: bool = True
@@ -82,10 +85,16 @@ class Sampler:
         strain, time_, step = (c[b] for c in view["clock"])
         hist_x, hist_v, dz = view["hist_x"][b], view["hist_v"][b], view["delta_z"][b]
         dz_hist = np.histogram(dz, bins=DZ_BINS)[0]
+        fr = sim.frame(b)
+        if not t.profile_bins:
+            t.profile_bins = homogeneity.profile_bins(fr.box)
+        hom = homogeneity.measure(fr.position, fr.diameter, fr.box, fr.velocity, fr.theta,
+                                  fr.delta_z, float(sim.engine.shear_rate[b]), t.profile_bins)
         sample = dict(strain=float(strain), time=float(time_),
                       **observables.from_means(mean, sim.configs[b].flow.pressure),
                       **observables.orientation_sample(hist_x, hist_v),
-                      frac_dz2=float(np.mean(np.abs(dz - 2.0) < DZ_NEAR_TWO)))
+                      frac_dz2=float(np.mean(np.abs(dz - 2.0) < DZ_NEAR_TWO)),
+                      **{k: hom[k] for k in homogeneity.SCALARS})
         t.samples.append(sample)
         t.hist_x.append(hist_x.copy())
         t.hist_v.append(hist_v.copy())
@@ -97,6 +106,7 @@ class Sampler:
             obs["orientation_histogram_x"] = hist_x
             obs["orientation_histogram_v"] = hist_v
             obs["delta_z_histogram"] = dz_hist
+            obs.update({k: hom[k] for k in homogeneity.PROFILES})
             w.append_observables(int(step), float(time_), obs)
 
 

@@ -113,3 +113,99 @@ def orientation(hists, centres, order: int, grains: int, blocks: int = 10) -> di
         out.update(error=nan, note=f"undetermined: amplitude {amplitude:.3g} is not above the "
                                    f"noise floor {floor:.3g}")
     return out
+
+
+# ----------------------------------------------------------------------------- correlated series
+# Error bars that see long excursions (docs/model.md 6): blocks of BLOCK_TAUS integrated
+# autocorrelation times, at least MIN_BLOCKS of them; the drift test compares DRIFT_PARTS
+# consecutive parts of the window at the level DRIFT_ALPHA per quantity.
+BLOCK_TAUS = 5.0
+MIN_BLOCKS = 4
+DRIFT_PARTS = 4
+DRIFT_ALPHA = 0.01
+
+
+def autocorrelation_time(values, window: float = 5.0) -> float:
+    """Integrated autocorrelation time [samples] ``tau = 1 + 2 sum_{t >= 1} rho(t)`` (the
+    variance of a mean of n samples is ``tau sigma^2 / n``), with Sokal's automatic window:
+    the sum stops at the first lag ``M >= window * tau(M)``.  1 for uncorrelated samples;
+    NaN with fewer than 2 samples; a constant series gives 1."""
+    v = np.asarray(values, dtype=float)
+    v = v[np.isfinite(v)]
+    n = v.size
+    if n < 2:
+        return float("nan")
+    x = v - v.mean()
+    var = float(np.dot(x, x))
+    if var <= 0.0:
+        return 1.0
+    size = 1 << (2 * n - 1).bit_length()
+    f = np.fft.rfft(x, size)
+    rho = np.fft.irfft(f * np.conj(f), size)[:n] / var
+    taus = 2.0 * np.cumsum(rho) - 1.0
+    lags = np.arange(n)
+    stop = np.flatnonzero(lags >= window * taus)
+    m = int(stop[0]) if stop.size else n - 1
+    return float(max(taus[m], 1.0))
+
+
+def correlated_average(values) -> dict:
+    """Mean and standard error of a correlated series (docs/model.md 6): the error from the
+    means of contiguous blocks of ``BLOCK_TAUS`` autocorrelation times (at least
+    ``MIN_BLOCKS`` blocks; fewer than that fit in the series: the error is underestimated and
+    ``short`` is True).  Returns ``mean, error, tau`` [samples], ``blocks``, ``short``."""
+    v = np.asarray(values, dtype=float)
+    v = v[np.isfinite(v)]
+    tau = autocorrelation_time(v)
+    out = dict(mean=float(v.mean()) if v.size else float("nan"), error=float("nan"),
+               tau=tau, blocks=0, short=True)
+    if v.size < MIN_BLOCKS:
+        return out
+    length = max(1, math.ceil(BLOCK_TAUS * tau))
+    blocks = max(MIN_BLOCKS, v.size // length)
+    out["error"] = block_average(v, blocks)[1]
+    out.update(blocks=int(blocks), short=bool(v.size // length < MIN_BLOCKS))
+    return out
+
+
+def drift_test(values, parts: int = DRIFT_PARTS) -> dict:
+    """Is a series stationary?  The chi-square test of its ``parts`` consecutive parts' means
+    against their errors (each from :func:`correlated_average` of that part alone), Student
+    corrected: each part's deviation from the error-weighted mean ``m`` (weights ``1/e_k^2``),
+    ``t_k = (m_k - m) / e_k``, is read as a t variable on (its blocks - 1) degrees of freedom
+    and turned into the normal deviate ``z_k`` of the same tail probability (the errors come
+    from a few blocks each); ``chi2 = sum_k z_k^2`` on ``parts - 1`` degrees of freedom.
+    Returns ``chi2``, ``p`` (its p-value; NaN when a part is too short to have an error), the
+    part means ``means`` and ``short``: a part holds fewer than ``MIN_BLOCKS`` blocks of
+    ``BLOCK_TAUS`` of its own autocorrelation times (the test is then not to be trusted)."""
+    from scipy.stats import chi2 as chi2_dist
+    from scipy.stats import norm
+    from scipy.stats import t as t_dist
+
+    v = np.asarray(values, dtype=float)
+    v = v[np.isfinite(v)]
+    nan = float("nan")
+    out = dict(chi2=nan, p=nan, means=[], short=True)
+    if v.size < parts * MIN_BLOCKS:
+        return out
+    pieces = np.array_split(v, parts)
+    stats_ = [correlated_average(p) for p in pieces]
+    out["short"] = any(s["short"] for s in stats_)
+    m = np.array([s["mean"] for s in stats_])
+    e = np.array([s["error"] for s in stats_])
+    dof = np.array([s["blocks"] - 1 for s in stats_], dtype=float)
+    out["means"] = m.tolist()
+    if not np.all(np.isfinite(e)):
+        return out
+    if np.all(e == 0):
+        same = bool(np.all(m == m[0]))
+        out.update(chi2=0.0 if same else math.inf, p=1.0 if same else 0.0)
+        return out
+    e = np.maximum(e, np.max(e) * 1e-12)
+    w = 1.0 / e**2
+    mean = float(np.sum(w * m) / np.sum(w))
+    t = np.abs(m - mean) / e
+    z = norm.isf(np.clip(t_dist.sf(t, dof), 1e-300, None))
+    chi2 = float(np.sum(z**2))
+    out.update(chi2=chi2, p=float(chi2_dist.sf(chi2, parts - 1)))
+    return out

@@ -87,8 +87,22 @@ def test_cli_run_writes_complete_file(tmp_path, capsys):
     assert config.from_dict(__import__("tomllib").loads(cfg_text)).system.particles == 40
     frame = io.read_frame(out, -1)
     assert frame.n == 40 and frame.box.lx > 0
+    # the verdicts and their figures (docs/model.md 6, "Steady and homogeneous")
+    assert "verdicts: stationary = " in text and "homogeneous = " in text
+    for key in ("stationary", "homogeneous", "banded_share", "mu_tau", "gas_fraction",
+                "polarisation", "delta_sigma_diff", "delta_sigma_p_ck"):
+        assert key in summary, key
+    assert not summary["stationary"]          # still in its transient: mu grows from 0
+    assert "mu drifts" in summary["stationary_note"]
+    obs = io.read_observables(out)
+    bins = obs["phi_profile"][1].shape[1]
+    assert obs["phi_profile"][1].shape == (len(obs["mu"][1]), bins) and bins >= 1
+    assert np.all(obs["phi_profile"][1] >= 0) and np.all(np.isfinite(obs["banded"][1]))
     assert main(["info", str(out)]) == 0
-    assert "complete" in capsys.readouterr().out
+    info = capsys.readouterr().out
+    assert "complete" in info and "stationary = false" in info
+    assert main(["render", str(out), "--profile-kymograph", str(tmp_path / "p.png"), "-q"]) == 0
+    assert (tmp_path / "p.png").stat().st_size > 1000
 
 
 @pytest.mark.parametrize("args, word", [

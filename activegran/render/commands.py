@@ -1,6 +1,7 @@
 """``activegran render``: pictures and videos of a run file (docs/model.md section 8).
 
     activegran render RUN.h5 [--snapshot OUT.png] [--frame INDEX] [--kymograph OUT.png]
+                             [--profile-kymograph OUT.png]
                              [--video OUT.mp4|OUT.gif] [--kymograph-video OUT.mp4|OUT.gif]
                              [--width 1024] [--arrows] [--fps 20] [--quality 8] [--no-caption] [--quiet]
 
@@ -12,6 +13,8 @@
 - ``--video``: every saved frame, streamed (one frame in memory at a time), with
   the same caption; a progress bar on stderr.
 - ``--kymograph-video``: the kymograph growing line by line.
+- ``--profile-kymograph``: the space-time diagram of the profiles along y
+  (:mod:`~activegran.render.profiles`): ``phi(y, t)``, ``u_x(y, t)``, the banded samples.
 
 Caption values: the strain is ``gamma_dot * t`` (the run's shear rate, stored in
 ``/parameters``); ``mu`` and ``phi`` are the sampled observables interpolated
@@ -57,6 +60,9 @@ def add_render_parser(subparsers) -> argparse.ArgumentParser:
     p.add_argument("--frame", type=int, default=-1, metavar="INDEX",
                    help="frame of the snapshot, negative counts from the end (default -1: last)")
     p.add_argument("--kymograph", metavar="OUT.png", help="labelled kymograph of delta_Z_i along y = 0")
+    p.add_argument("--profile-kymograph", metavar="OUT.png",
+                   help="space-time diagram of the profiles phi(y, t) and u_x(y, t) along y, "
+                        "with the banded samples and the gas fraction")
     p.add_argument("--video", metavar="OUT.mp4|OUT.gif", help="video of every saved frame")
     p.add_argument("--kymograph-video", metavar="OUT.mp4|OUT.gif", help="video of the growing kymograph")
     p.add_argument("--width", type=int, default=1024, help="picture width in pixels (default 1024)")
@@ -78,6 +84,7 @@ def render_main(args) -> int:
         snapshot=args.snapshot,
         frame=args.frame,
         kymograph=args.kymograph,
+        profile_kymograph=getattr(args, "profile_kymograph", None),
         video=args.video,
         kymograph_video=args.kymograph_video,
         width=args.width,
@@ -267,6 +274,7 @@ def render_run(
     snapshot=None,
     frame: int = -1,
     kymograph=None,
+    profile_kymograph=None,
     video=None,
     kymograph_video=None,
     width: int = 1024,
@@ -280,11 +288,12 @@ def render_run(
 
     Everything is checked before anything is drawn (one-line ``ValueError``s).
     """
-    outputs = dict(snapshot=snapshot, kymograph=kymograph, video=video, kymograph_video=kymograph_video)
+    outputs = dict(snapshot=snapshot, kymograph=kymograph, profile_kymograph=profile_kymograph,
+                   video=video, kymograph_video=kymograph_video)
     if all(v is None for v in outputs.values()):
         raise ValueError(
             "nothing to render: give --snapshot OUT.png, --kymograph OUT.png, "
-            "--video OUT.mp4 or --kymograph-video OUT.mp4"
+            "--profile-kymograph OUT.png, --video OUT.mp4 or --kymograph-video OUT.mp4"
         )
     if int(width) < MIN_WIDTH:
         raise ValueError(f"--width {width} is too small: use at least {MIN_WIDTH} pixels")
@@ -295,6 +304,7 @@ def render_run(
     if not 0 <= quality <= 10:
         raise ValueError(f"--quality {quality} is outside 0 .. 10 (imageio-ffmpeg's scale; default 8)")
     checks = (("snapshot", "--snapshot", PICTURE_SUFFIXES), ("kymograph", "--kymograph", PICTURE_SUFFIXES),
+              ("profile_kymograph", "--profile-kymograph", PICTURE_SUFFIXES),
               ("video", "--video", VIDEO_SUFFIXES), ("kymograph_video", "--kymograph-video", VIDEO_SUFFIXES))
     paths = {}
     for key, flag, suffixes in checks:
@@ -308,6 +318,10 @@ def render_run(
     if "video" in paths:
         data.require_frames()
     kymo = data.kymograph() if ("kymograph" in paths or "kymograph_video" in paths) else None
+    if "profile_kymograph" in paths:
+        from activegran.render.profiles import read_profiles
+
+        read_profiles(data.path)   # the file holds profiles: checked before drawing anything
     for path in paths.values():
         try:
             path.parent.mkdir(parents=True, exist_ok=True)
@@ -325,6 +339,12 @@ def render_run(
         written["snapshot"] = write_snapshot(data, frame, paths["snapshot"], renderer, caption)
     if "kymograph" in paths:
         written["kymograph"] = write_kymograph(data, kymo, paths["kymograph"], width)
+    if "profile_kymograph" in paths:
+        from activegran.render.profiles import render_profile_kymograph
+
+        title = data.title().split(":", 1)[-1].strip()
+        written["profile_kymograph"] = render_profile_kymograph(
+            data.path, paths["profile_kymograph"], title=f"profiles along y:  {title}", width=width)
     if "video" in paths:
         written["video"] = write_run_video(data, paths["video"], renderer, fps, quality, caption, progress)
     if "kymograph_video" in paths:

@@ -80,8 +80,12 @@ def index_row(point: Point, summary: dict) -> dict:
         v = np.asarray(summary[k])
         if k == HISTOGRAM:
             continue
-        if v.ndim == 0 and v.dtype.kind in "fiub":
+        if v.ndim == 0 and v.dtype.kind == "b":
+            row[k] = int(v.item())   # the verdicts: 0 or 1
+        elif v.ndim == 0 and v.dtype.kind in "fiu":
             row[k] = v.item()
+        elif v.ndim == 0 and k.endswith("_note"):
+            row[k] = str(v.item().decode() if isinstance(v.item(), bytes) else v.item())
     hist = np.asarray(summary[HISTOGRAM]).ravel()
     row[HISTOGRAM] = json.dumps(hist.astype(int).tolist() if hist.dtype.kind in "iub"
                                 else hist.astype(float).tolist())

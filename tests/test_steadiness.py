@@ -1,0 +1,95 @@
+"""Error bars of correlated series, the drift test and the two verdicts on synthetic series
+(docs/model.md 6, "Steady and homogeneous")."""
+
+import numpy as np
+import pytest
+from scipy.signal import lfilter
+
+from activegran import stats, steadiness
+
+
+def ar1(n, tau, rng):
+    """A stationary AR(1) series of unit variance whose integrated autocorrelation time
+    (1 + 2 sum rho) is ``tau`` samples."""
+    r = (tau - 1.0) / (tau + 1.0)
+    return lfilter([1.0], [1.0, -r], rng.normal(size=n) * np.sqrt(1.0 - r * r))
+
+
+@pytest.mark.parametrize("tau", [1.0, 10.0, 40.0])
+def test_the_autocorrelation_time_and_the_error_of_the_mean(tau):
+    rng = np.random.default_rng(7)
+    runs = [stats.correlated_average(ar1(4000, tau, rng)) for _ in range(150)]
+    assert np.median([r["tau"] for r in runs]) == pytest.approx(tau, rel=0.15)
+    spread = np.std([r["mean"] for r in runs])          # the true error of one run's mean
+    assert np.median([r["error"] for r in runs]) == pytest.approx(spread, rel=0.2)
+    assert spread == pytest.approx(np.sqrt(tau / 4000), rel=0.2)
+
+
+def test_a_series_too_short_for_its_autocorrelation_time_is_flagged():
+    rng = np.random.default_rng(3)
+    r = stats.correlated_average(ar1(5000, 400.0, rng))
+    assert r["tau"] > 200 and r["short"]      # fewer than 4 blocks of 5 tau fit
+    assert not stats.correlated_average(ar1(5000, 10.0, rng))["short"]
+
+
+def test_the_drift_test_false_alarm_rate_on_stationary_series():
+    """At the level DRIFT_ALPHA = 1 %, on windows of at least 80 autocorrelation times (what the
+    stationarity verdict requires), the measured false-alarm rate stays below 4 %."""
+    rng = np.random.default_rng(11)
+    for tau in (1.0, 10.0, 50.0):
+        p = np.array([stats.drift_test(ar1(5000, tau, rng))["p"] for _ in range(200)])
+        assert np.all(np.isfinite(p))
+        assert np.mean(p < stats.DRIFT_ALPHA) < 0.04, tau
+
+
+def test_the_drift_test_sees_a_drift_and_an_excursion():
+    rng = np.random.default_rng(5)
+    n, tau = 5000, 10.0
+    err = np.sqrt(tau / (n / 4))          # the error of a quarter's mean
+    found = [stats.drift_test(ar1(n, tau, rng) + np.linspace(0, 12 * err, n))["p"]
+             for _ in range(50)]
+    assert np.mean(np.array(found) < stats.DRIFT_ALPHA) > 0.9
+    bump = np.zeros(n)
+    bump[n // 4: 3 * n // 4] = 5 * err    # a long excursion that returns: same ends
+    found = [stats.drift_test(ar1(n, tau, rng) + bump)["p"] for _ in range(50)]
+    assert np.mean(np.array(found) < stats.DRIFT_ALPHA) > 0.9
+
+
+def series(rng, n=5000, tau=5.0, shift=0.0):
+    return {name: ar1(n, tau, rng) * 0.01 + base + shift * (np.arange(n) > n // 3)
+            for name, base in (("mu", 0.3), ("phi", 0.8), ("delta_z", 0.1))}
+
+
+def test_the_stationarity_verdict():
+    rng = np.random.default_rng(2)
+    ok = steadiness.stationarity(series(rng))
+    assert ok["stationary"] and ok["stationary_note"] == ""
+    assert ok["mu_tau"] == pytest.approx(5.0, rel=0.3)
+    moved = steadiness.stationarity(series(rng, shift=0.02))
+    assert not moved["stationary"] and "mu drifts" in moved["stationary_note"]
+    short = steadiness.stationarity(series(rng, n=300, tau=20.0))
+    assert not short["stationary"] and "too short to test" in short["stationary_note"]
+
+
+def test_the_homogeneity_verdict_and_its_warning_line():
+    strain = np.arange(0.0, 100.0, 0.02)
+    banded = ((strain > 21) & (strain < 86)).astype(float)
+    banded[(strain > 50) & (strain < 50.5)] = 0.0      # a flicker inside the episode
+    gas = 0.3 * banded
+    v = steadiness.homogeneity(strain, {"banded": banded, "gas_fraction": gas})
+    assert not v["homogeneous"]
+    assert v["banded_episodes"] == 1
+    assert v["band_start"] == pytest.approx(21.0, abs=0.03)
+    assert v["band_end"] == pytest.approx(86.0, abs=0.03)
+    assert v["first_band_strain"] == pytest.approx(21.0, abs=0.03)
+    assert v["homogeneous_note"].startswith("banded from strain 21.0 to 86.0, gas fraction up "
+                                            "to 0.30")
+    keep = steadiness.homogeneous_samples(strain, banded)
+    assert keep.sum() * 0.02 == pytest.approx(100 - 65, abs=0.1)
+    # a few banded samples (below 5 %) leave it homogeneous
+    rare = np.zeros_like(strain)
+    rare[::100] = 1.0
+    assert steadiness.homogeneity(strain, {"banded": rare, "gas_fraction": rare})["homogeneous"]
+    none = np.zeros_like(strain)
+    clean = steadiness.homogeneity(strain, {"banded": none, "gas_fraction": none})
+    assert clean["homogeneous"] and clean["homogeneous_note"] == ""
