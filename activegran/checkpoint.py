@@ -196,9 +196,11 @@ def _fsync_dir(directory: Path):
 
 
 def pack_samples(samples: list[dict]) -> tuple[list[str], np.ndarray]:
-    keys = list(samples[0]) if samples else []
-    return keys, np.array([[s[k] for k in keys] for s in samples], dtype=float).reshape(
-        len(samples), len(keys))
+    """Samples as (keys, table); a key some samples lack (a run resumed from a checkpoint of an
+    activegran that recorded fewer) is NaN there."""
+    keys = list(dict.fromkeys(k for s in samples for k in s))
+    return keys, np.array([[s.get(k, np.nan) for k in keys] for s in samples],
+                          dtype=float).reshape(len(samples), len(keys))
 
 
 def unpack_samples(keys, table) -> list[dict]:

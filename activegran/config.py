@@ -114,7 +114,7 @@ class RunSection:
     frame_interval: float = _p(1.0, lo=0.0, lo_open=True, doc="strain between saved frames")
     kymograph_interval: float = _p(0.05, lo=0.0, lo_open=True, doc="strain between kymograph lines")
     kymograph_width: int = _p(512, lo=8, hi=65536, doc="samples along the line y = 0")
-    error_blocks: int = _p(10, lo=2, hi=10000, doc="blocks for block-average errors")
+    error_blocks: int = _p(10, lo=2, hi=10000, doc="blocks of the orientation statistics' errors")
 
 
 # engine.parallel: how the threads share a batch (engine.choose_parallel)

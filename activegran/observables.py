@@ -170,8 +170,9 @@ def steady_state(cfg, track, homogeneous_only: bool = False) -> dict:
     statistics of the samples' histograms (``run.error_blocks`` blocks), the per-grain delta_Z
     histogram (``dz_hist``), the strain averaged over, samples and steps.
 
-    ``homogeneous_only``: the averages leave out the banded episodes (the verdicts are still
-    those of the whole window) and ``strain_kept`` says how much strain that kept.
+    ``homogeneous_only``: the averages and the stationarity verdict leave out the banded
+    episodes (the homogeneity verdict is still that of the whole window) and ``strain_kept``
+    says how much strain that kept.
     """
     from . import steadiness
 
@@ -189,19 +190,20 @@ def steady_state(cfg, track, homogeneous_only: bool = False) -> dict:
         verdict = dict(homogeneous=False, homogeneous_note="no homogeneity observables in the "
                        "samples (written before they were recorded)")
     out.update(verdict)
-    out.update(steadiness.stationarity({k: series.get(k, np.zeros(0)) for k in steadiness.TESTED}))
-    for name in steadiness.TESTED:
-        out[f"{name}_tau"] *= spacing   # samples -> strain
     used = np.ones(len(keep), dtype=bool)
     if homogeneous_only and has_bands:
         used = steadiness.homogeneous_samples(strains, series["banded"])
         out["strain_kept"] = float(used.sum() * spacing) if len(keep) > 1 else 0.0
+    out.update(steadiness.stationarity({k: series.get(k, np.full(len(keep), np.nan))[used]
+                                        for k in steadiness.TESTED}))
+    for name in steadiness.TESTED:
+        out[f"{name}_tau"] *= spacing   # samples -> strain
     for key in AVERAGED:
         r = stats.correlated_average(series[key][used] if keep else [])
         out[key], out[key + "_err"] = r["mean"], r["error"]
     for key in ("gas_fraction", "void_area", "phi_local_spread", "velocity_deviation",
                 "polarisation", "polarisation_dense"):
-        values = series.get(key, np.zeros(0))[used] if keep else np.zeros(0)
+        values = series.get(key, np.full(len(keep), np.nan))[used]
         out[key] = float(np.nanmean(values)) if np.isfinite(values).any() else float("nan")
     kept = [k for k, u in zip(keep, used) if u]
     blocks = cfg.run.error_blocks

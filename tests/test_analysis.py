@@ -494,3 +494,36 @@ def test_analysis_imports_without_taichi():
     code = ("import sys, activegran.analysis, activegran.analysis.report; "
             "assert 'taichi' not in sys.modules; assert 'matplotlib.pyplot' not in sys.modules")
     subprocess.run([sys.executable, "-c", code], check=True)
+
+
+def test_points_not_steady_or_not_homogeneous_are_left_out_of_the_fits(tmp_path):
+    """A banded point whose average mixes a dense and a gas state (mu far off its law) moves
+    mu_c when fitted; with its verdict homogeneous = 0 it is left out, listed with the reason,
+    and the fit recovers the law.  Every reading's delta_sigma gets its c (A - A_t)."""
+    table = synthetic_index(np.random.default_rng(11), noise=2e-3)
+    n = len(table["activity"])
+    table["stationary"], table["homogeneous"] = np.ones(n), np.ones(n)
+    table["banded_share"] = np.zeros(n)
+    bad = int(np.flatnonzero((table["activity"] == 0) & (table["inertial_number"]
+                                                          == table["inertial_number"].min()))[0])
+    table["mu"][bad] = -0.05
+    table["homogeneous"][bad] = 0.0
+    table["banded_share"][bad] = 0.65
+    table["delta_sigma_p_ck"] = table["delta_sigma_ck"].copy()
+    table["delta_sigma_p_ck_err"] = table["delta_sigma_ck_err"].copy()
+    write_csv(table, tmp_path / "index.csv")
+    params = analyze(tmp_path, tmp_path / "report").parameters
+    assert params["n_points_all"] == n and params["n_points"] == n - 1
+    assert [r["activity"] for r in params["left_out"]] == [0.0]
+    assert "not homogeneous (banded 65 % of the samples)" in params["left_out"][0]["reason"]
+    mu_c = params["per_activity"][0]["mu_of_i"]["mu_c"]
+    assert abs(mu_c["value"] - MU_PLATEAU) < 4 * mu_c["error"] + 0.005
+    md = (tmp_path / "report" / "report.md").read_text()
+    assert "## Points left out" in md and "banded 65 %" in md
+    c = params["normal_stress_readings"]["delta_sigma_p_ck"]["c"]
+    assert c["value"] == pytest.approx(2 * C_SIGMA, rel=0.1)
+    # the same point kept (no verdicts): the outlier pulls mu_c down
+    table["homogeneous"][bad] = 1.0
+    write_csv(table, tmp_path / "index.csv")
+    kept = analyze(tmp_path, tmp_path / "report2").parameters
+    assert kept["per_activity"][0]["mu_of_i"]["mu_c"]["value"] < mu_c["value"] - 0.01

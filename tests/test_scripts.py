@@ -157,3 +157,17 @@ def test_compare_lammps_seeds_takes_the_spread_of_the_runs():
         cl.seed_table([run(0.1, 0.2), run(0.2, 0.2, inertial_number=0.1)])
     with pytest.raises(cl.CompareError, match="at least two"):
         cl.seed_table([run(0.1, 0.2)])
+
+
+def test_state_table_reads_the_states_of_the_run_files(tiny_run_file, tmp_path, capsys):
+    folder = sweep_dir(tmp_path, tiny_run_file, {"a.h5": None}, inertial_number=[0.1],
+                       activity=[0.5])
+    (folder / "points" / "b.h5.part").write_bytes(b"unfinished")
+    mod = script("state_table")
+    assert mod.main([str(folder), "-o", str(tmp_path / "out")]) == 0
+    text = capsys.readouterr().out
+    assert "| 40 |" in text or "| N |" in text
+    rows = (tmp_path / "out" / "points.csv").read_text().splitlines()
+    assert len(rows) == 2 and rows[0].startswith("particles,inertial_number,activity")
+    assert (tmp_path / "out" / "states.png").stat().st_size > 1000
+    assert mod.main([str(tmp_path / "nowhere")]) == 1

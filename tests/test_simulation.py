@@ -98,6 +98,10 @@ def test_cli_run_writes_complete_file(tmp_path, capsys):
     bins = obs["phi_profile"][1].shape[1]
     assert obs["phi_profile"][1].shape == (len(obs["mu"][1]), bins) and bins >= 1
     assert np.all(obs["phi_profile"][1] >= 0) and np.all(np.isfinite(obs["banded"][1]))
+    from activegran.analysis.selection import run_summary
+    again = run_summary(out)                   # the summary recomputed from the file's samples
+    for key in ("mu", "mu_err", "phi", "delta_z", "stationary", "homogeneous", "axis_ex_raw"):
+        assert again[key] == summary[key], key
     assert main(["info", str(out)]) == 0
     info = capsys.readouterr().out
     assert "complete" in info and "stationary = false" in info

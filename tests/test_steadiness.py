@@ -93,3 +93,55 @@ def test_the_homogeneity_verdict_and_its_warning_line():
     none = np.zeros_like(strain)
     clean = steadiness.homogeneity(strain, {"banded": none, "gas_fraction": none})
     assert clean["homogeneous"] and clean["homogeneous_note"] == ""
+
+
+def test_a_run_averaged_over_its_homogeneous_samples_only():
+    """steady_state on a synthetic track: a banded episode (mu = 0, phi = 0.6) inside a dense
+    state (mu = 0.3, phi = 0.78); the whole window mixes them, the homogeneous samples don't."""
+    from activegran import config
+    from activegran.observables import AVERAGED, steady_state
+    from activegran.operations import Track
+
+    cfg = config.load(overrides={"run.strain": 100.0, "run.transient_strain": 2.0,
+                                 "engine.histogram_bins": 4})
+    rng = np.random.default_rng(4)
+    strain = np.arange(0.02, 100.0 + 1e-9, 0.02)
+    band = (strain > 21) & (strain < 86)
+    t = Track(total_steps=1, obs_every=1, frame_every=1, kymo_every=1)
+    noise = ar1(len(strain), 5.0, rng) * 0.005
+    for k, s in enumerate(strain):
+        sample = {key: 0.0 for key in AVERAGED}
+        sample.update(strain=float(s), mu=(0.0 if band[k] else 0.3) + noise[k],
+                      phi=(0.6 if band[k] else 0.78) + noise[k], delta_z=0.1 + noise[k],
+                      banded=float(band[k]), gas_fraction=0.3 * band[k])
+        t.samples.append(sample)
+        t.hist_x.append(np.ones(4, int))
+        t.hist_v.append(np.ones(4, int))
+        t.dz_hist.append(np.ones(24, int))
+    mixed = steady_state(cfg, t)
+    assert not mixed["homogeneous"] and 0.05 < mixed["mu"] < 0.25
+    assert mixed["homogeneous_note"].startswith("banded from strain 21.0 to 86.0")
+    clean = steady_state(cfg, t, homogeneous_only=True)
+    assert clean["mu"] == pytest.approx(0.3, abs=0.002)
+    assert clean["phi"] == pytest.approx(0.78, abs=0.002)
+    assert clean["strain_kept"] == pytest.approx(98.0 - 65.0, abs=0.1)
+    assert clean["samples"] == pytest.approx(clean["strain_kept"] / 0.02, abs=1)
+
+
+def test_the_states_of_a_run_are_averaged_apart():
+    from activegran.analysis.states import states
+
+    rng = np.random.default_rng(8)
+    strain = np.arange(2.0, 102.0, 0.02)
+    band = (strain > 30) & (strain < 70)
+    noise = ar1(len(strain), 5.0, rng) * 0.004
+    series = {"banded": band.astype(float), "gas_fraction": 0.25 * band,
+              "mu": np.where(band, -0.02, 0.04) + noise, "phi": np.where(band, 0.62, 0.77) + noise,
+              "delta_z": np.where(band, 0.4, -0.1) + noise}
+    s = states(strain, series)
+    assert s["homogeneous_strain"] == pytest.approx(60.0, abs=0.1)
+    assert s["banded_strain"] == pytest.approx(40.0, abs=0.1)
+    assert s["homogeneous_phi"] == pytest.approx(0.77, abs=0.003)
+    assert s["banded_phi"] == pytest.approx(0.62, abs=0.003)
+    assert s["banded_mu"] == pytest.approx(-0.02, abs=0.003) and s["banded_mu_err"] > 0
+    assert not s["homogeneous"] and s["first_band_strain"] == pytest.approx(30.0, abs=0.03)

@@ -21,6 +21,9 @@ def add_analyze_parser(subparsers) -> argparse.ArgumentParser:
                                           "report.md (docs/model.md section 7).")
     p.add_argument("directory", help="sweep directory (holding index.csv) or the CSV itself")
     p.add_argument("-o", "--output", help="report directory (default: DIR/report)")
+    p.add_argument("--homogeneous-only", action="store_true",
+                   help="average each point over its homogeneous samples only (its run file: "
+                        "the banded episodes left out), with the strain kept (strain_kept)")
     return p
 
 
@@ -37,7 +40,7 @@ def analyze_main(args) -> int:
     out = Path(args.output) if args.output else folder / "report"
     from activegran.analysis import analyze
 
-    rep = analyze(source, out)
+    rep = analyze(source, out, homogeneous=getattr(args, "homogeneous_only", False))
     print(f"activegran analyze: {len(rep.files)} files in {rep.out_dir} "
           f"(see {Path(rep.out_dir) / 'report.md'})")
     return 0

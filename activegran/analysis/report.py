@@ -35,13 +35,20 @@ from activegran.analysis.figures import (
     plot_stress_readings,
     plot_versus_activity,
 )
-from activegran.analysis.fit_parameters import CSV_FIELDS, _markdown, _parameters, _write_csv
+from activegran.analysis.fit_parameters import (
+    CSV_FIELDS,
+    _markdown,
+    _normal_stress,
+    _parameters,
+    _write_csv,
+)
 from activegran.analysis.isostaticity import IsostaticityCrossing
 from activegran.analysis.newtonian import NewtonianRegime
 from activegran.analysis.normal_stress import NormalStressDifference
 from activegran.analysis.plotting import legend, note_on_axes
 from activegran.analysis.rheology import RheologyFits
 from activegran.analysis.rigidity import RigidityTransition
+from activegran.analysis.selection import run_summary, steady_homogeneous
 from activegran.analysis.sweep_index import (
     ERROR_COLUMNS,
     HISTOGRAM_COLUMN,
@@ -103,7 +110,10 @@ def make_report(index, out_dir, *, rheology: RheologyFits | None = None,
     """
     from matplotlib.figure import Figure
 
-    table = load_index(index)
+    everything = load_index(index)
+    selection = steady_homogeneous(everything)
+    table = selection.rows(everything)           # the fits use steady homogeneous points
+    left = selection.rows(everything, keep=False)
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
 
@@ -117,12 +127,28 @@ def make_report(index, out_dir, *, rheology: RheologyFits | None = None,
     nsd_ck = NormalStressDifference(reading="ck").compute(
         qs["activity"], column(qs, "delta_sigma_ck"), column(qs, "delta_sigma_ck_err"),
         rig.a_t, rig.a_t_err)
+    nsd_readings = {name: NormalStressDifference().compute(
+        qs["activity"], column(qs, name), column(qs, name + "_err"), rig.a_t, rig.a_t_err)
+        for name in NORMAL_STRESS_READINGS}
     iso = IsostaticityCrossing().compute_from_index(table)
     cv = (constant_volume or ConstantVolume()).compute(table)
     lim = (fluidity_limit or FluidityLimit()).compute(cv.phi, cv.gamma, cv.fluidity,
                                                        cv.fluidity_err)
 
     parameters = _parameters(table, rheo, rig, newt, qs, nsd, iso, cv, lim, nsd_ck)
+    parameters["normal_stress_readings"] = {
+        name: _normal_stress(f) for name, f in nsd_readings.items()}
+    parameters["n_points_all"] = len(everything["activity"])
+    parameters["left_out"] = selection.left_out(everything)
+    if parameters["left_out"]:
+        parameters["warnings"].append(
+            f"{len(parameters['left_out'])} of {parameters['n_points_all']} points left out of "
+            "the fits (not stationary or not homogeneous; hollow in the mu(I) and phi(I) "
+            "figures): see 'Points left out'")
+    if selection.unchecked:
+        parameters["warnings"].append(
+            f"{selection.unchecked} point(s) carry no stationarity or homogeneity verdict (run "
+            "before activegran recorded them): kept in the fits, unchecked")
     corr_rows, corr_warning = correlations or ([], None)
     if corr_warning:
         parameters["warnings"].append(corr_warning)
@@ -166,12 +192,21 @@ def make_report(index, out_dir, *, rheology: RheologyFits | None = None,
     def add(name, size, caption, draw):
         figures.append((name, size, caption, draw))
 
+    def with_left_out(fig, quantity):
+        ax = rheo.plot(fig.add_subplot(), quantity)
+        if len(left["activity"]):
+            ax.scatter(left["inertial_number"], column(left, quantity), s=30,
+                       facecolors="none", edgecolors="0.3", zorder=3,
+                       label="left out: not steady or not homogeneous")
+            legend(ax, 7)
+
     add("mu_of_i.png", (6, 4.5),
-        "Friction mu(I) per activity A with fits mu_c + Delta_mu / (1 + I_0/I) (docs/model.md 7).",
-        lambda f: rheo.plot(f.add_subplot(), "mu"))
+        "Friction mu(I) per activity A with fits mu_c + Delta_mu / (1 + I_0/I) (docs/model.md 7); "
+        "hollow: points left out of the fits (not stationary or not homogeneous).",
+        lambda f: with_left_out(f, "mu"))
     add("phi_of_i.png", (6, 4.5),
-        "Packing fraction phi(I) per activity with fits phi_c - b I.",
-        lambda f: rheo.plot(f.add_subplot(), "phi"))
+        "Packing fraction phi(I) per activity with fits phi_c - b I; hollow: left out.",
+        lambda f: with_left_out(f, "phi"))
     add("mu_c_of_a.png", (6, 4.5),
         "Quasi-static friction mu_c(A) and its linear extrapolation to zero, A_t.",
         lambda f: rig.plot(f.add_subplot()))
@@ -259,7 +294,8 @@ def make_report(index, out_dir, *, rheology: RheologyFits | None = None,
     _write_csv(csv_path, parameters)
     md_path = out / "report.md"
     md_path.write_text(_markdown(parameters, [(n, c) for n, _, c, _ in figures],
-                                 correlation.markdown(corr_rows)))
+                                 correlation.markdown(corr_rows) + _left_out_markdown(parameters)
+                                 + _readings_markdown(parameters)))
     written += [csv_path, json_path, md_path]
     if corr_rows:
         correlation.write_csv(out / "velocity_correlation.csv", corr_rows)
@@ -267,7 +303,65 @@ def make_report(index, out_dir, *, rheology: RheologyFits | None = None,
     return Report(out_dir=out, files=tuple(written), parameters=parameters)
 
 
-def analyze(index_path, out_dir, **analyses) -> Report:
+# the normal stress difference of every stress reading (docs/model.md 6): the study's
+# sigma_xx / P - 1 and (sigma_xx - sigma_yy) / P, of the contact stress and of each reading
+NORMAL_STRESS_READINGS = ("delta_sigma", "delta_sigma_diff",
+                          *(f"delta_sigma_p_{r}" for r in ("ck", "ca", "cka", "cs", "cks")),
+                          *(f"delta_sigma_{r}" for r in ("ck", "ca", "cka", "cs", "cks")))
+
+
+def _left_out_markdown(p: dict) -> list[str]:
+    rows = p.get("left_out") or []
+    if not rows:
+        return []
+    lines = ["## Points left out", "",
+             "Not stationary or not homogeneous (docs/model.md 6, \"Steady and homogeneous\"): "
+             "their averages may mix states, so the fits above do not use them.", "",
+             "| point | I | A | seed | reason |", "|---|---|---|---|---|"]
+    for r in rows:
+        seed = "" if r["seed"] is None else f"{r['seed']:g}"
+        lines.append(f"| {r['point_id']} | {r['inertial_number']:g} | {r['activity']:g} | "
+                     f"{seed} | {r['reason']} |")
+    return lines + [""]
+
+
+def _readings_markdown(p: dict) -> list[str]:
+    from activegran.analysis.fit_parameters import _md
+
+    lines = ["## Normal stress difference of every reading", "",
+             "c in c (A - A_t) fitted to the quasi-static values above A_t, for the study's "
+             "sigma_xx / P - 1 (P the imposed pressure) and for (sigma_xx - sigma_yy) / P, of the "
+             "contact stress and of each reading (docs/model.md 6).", "",
+             "| quantity | c | note |", "|---|---|---|"]
+    for name, fit in p["normal_stress_readings"].items():
+        lines.append(f"| {name} | {_md(fit['c'])} | {fit['c'].get('reason') or ''} |")
+    return lines + [""]
+
+
+def homogeneous_only(table: dict, base: Path) -> dict:
+    """The index with each point re-averaged over its homogeneous samples (its run file,
+    column ``file`` relative to ``base``, :func:`run_summary`); adds ``strain_kept``. Rows
+    whose file cannot be read keep their values (``strain_kept`` NaN)."""
+    from activegran.io import RunFileError
+
+    table = {k: np.array(v, copy=True) for k, v in table.items()}
+    n = len(table["activity"])
+    table["strain_kept"] = np.full(n, np.nan)
+    table.setdefault("homogeneous", np.full(n, np.nan))
+    for k, name in enumerate(table.get("file", [])):
+        try:
+            s = run_summary(base / str(name), homogeneous_only=True)
+        except (RunFileError, OSError, KeyError, ValueError):
+            continue
+        for key, v in s.items():
+            if key in table and np.ndim(v) == 0 and table[key].dtype.kind == "f":
+                table[key][k] = float(v)
+        table["strain_kept"][k] = s.get("strain_kept", np.nan)
+        table["homogeneous"][k] = float(s.get("strain_kept", 0.0) > 0)
+    return table
+
+
+def analyze(index_path, out_dir, homogeneous: bool = False, **analyses) -> Report:
     """CLI entry point: ``activegran analyze DIR -o REPORT_DIR``.
 
     ``index_path`` is the sweep directory (holding ``index.csv``) or the CSV itself;
@@ -275,8 +369,11 @@ def analyze(index_path, out_dir, **analyses) -> Report:
     ``file``, relative to the index's folder) give the velocity correlations.
     """
     table = load_index(index_path)
-    if "correlations" not in analyses and not isinstance(index_path, Mapping):
+    if not isinstance(index_path, Mapping):
         path = Path(index_path)
-        analyses["correlations"] = correlation.sweep_correlations(
-            table, path.parent if path.is_file() else path)
+        base = path.parent if path.is_file() else path
+        if homogeneous:
+            table = homogeneous_only(table, base)
+        if "correlations" not in analyses:
+            analyses["correlations"] = correlation.sweep_correlations(table, base)
     return make_report(table, out_dir, **analyses)

@@ -1,0 +1,99 @@
+"""Which points of a sweep index the fits may use: the steady, homogeneous ones
+(docs/model.md 6 and 7, "Steady and homogeneous"), and a run file re-averaged over its
+homogeneous samples only.  Pure numpy: no Taichi here.
+"""
+
+from __future__ import annotations
+
+import tomllib
+from dataclasses import dataclass
+
+import numpy as np
+
+from activegran.analysis.tables import Table, column
+
+
+@dataclass(frozen=True)
+class Selection:
+    """``keep``: rows the fits use; ``reasons``: per row "" or why it was left out;
+    ``unchecked``: rows without verdicts (an index written before them), kept."""
+
+    keep: np.ndarray
+    reasons: tuple[str, ...]
+    unchecked: int
+
+    def rows(self, table: Table, keep: bool = True) -> Table:
+        mask = self.keep if keep else ~self.keep
+        return {name: np.asarray(col)[mask] for name, col in table.items()}
+
+    def left_out(self, table: Table) -> list[dict]:
+        """The rows left out: point id, I, A, seed and the reason."""
+        ids = table.get("point_id", np.array([""] * len(self.keep)))
+        out = []
+        seeds = column(table, "seed")
+        for k in np.flatnonzero(~self.keep):
+            out.append({"point_id": str(ids[k]),
+                        "inertial_number": float(table["inertial_number"][k]),
+                        "activity": float(table["activity"][k]),
+                        "seed": float(seeds[k]) if np.isfinite(seeds[k]) else None,
+                        "reason": self.reasons[k]})
+        return out
+
+
+def _text(table: Table, name: str, k: int) -> str:
+    if name not in table:
+        return ""
+    v = np.asarray(table[name])[k]
+    return "" if isinstance(v, float) and not np.isfinite(v) else str(v)
+
+
+def steady_homogeneous(table: Table) -> Selection:
+    """The rows whose verdicts say stationary and homogeneous; rows without verdicts are kept
+    and counted as unchecked."""
+    n = len(table["activity"])
+    stationary, homogeneous = column(table, "stationary"), column(table, "homogeneous")
+    keep = np.ones(n, dtype=bool)
+    reasons = [""] * n
+    unchecked = 0
+    for k in range(n):
+        if not (np.isfinite(stationary[k]) and np.isfinite(homogeneous[k])):
+            unchecked += 1
+            continue
+        why = []
+        if homogeneous[k] < 0.5:
+            note = _text(table, "homogeneous_note", k)
+            why.append("not homogeneous" + (f" ({note})" if note else
+                                            f" (banded {100 * column(table, 'banded_share')[k]:.0f} % "
+                                            "of the samples)"))
+        if stationary[k] < 0.5:
+            note = _text(table, "stationary_note", k)
+            why.append("not stationary" + (f" ({note})" if note else ""))
+        if why:
+            keep[k] = False
+            reasons[k] = "; ".join(why)
+    return Selection(keep=keep, reasons=tuple(reasons), unchecked=unchecked)
+
+
+def run_summary(path, homogeneous_only: bool = False) -> dict:
+    """The summary of a run file recomputed from its samples (the observables it stored) by
+    :func:`activegran.observables.steady_state`; ``homogeneous_only``: averaged over the samples
+    outside its banded episodes, with ``strain_kept``."""
+    from activegran import config, io
+    from activegran.observables import steady_state
+    from activegran.operations import Track
+
+    obs = io.read_observables(path)
+    cfg = config.from_dict(tomllib.loads(io.read_config_text(path)))
+    rows = len(obs["mu"][1])
+    scalars = [k for k, (_, v) in obs.items() if np.ndim(v) == 1 and len(v) == rows]
+    track = Track(total_steps=0, obs_every=1, frame_every=1, kymo_every=1)
+    track.samples = [{k: float(obs[k][1][i]) for k in scalars} for i in range(rows)]
+    track.hist_x = list(obs["orientation_histogram_x"][1][:rows])
+    track.hist_v = list(obs["orientation_histogram_v"][1][:rows])
+    track.dz_hist = list(obs["delta_z_histogram"][1][:rows])
+    summary = steady_state(cfg, track, homogeneous_only=homogeneous_only)
+    try:
+        summary["steps"] = int(io.read_summary(path)["steps"])
+    except (io.RunFileError, KeyError):
+        summary.pop("steps")
+    return summary

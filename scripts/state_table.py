@@ -1,0 +1,47 @@
+"""The states of long runs: banded share, first band, and the averages of each state apart.
+
+    activegran sweep scripts/sweeps/steady_homogeneous.toml runs/steady
+    python scripts/state_table.py runs/steady -o media/steady_homogeneous
+
+Reads every finished run file ``DIR/points/*.h5`` (:func:`activegran.analysis.states.
+sweep_states`) and writes ``points.csv``, ``table.md`` and ``states.png`` (the states over
+(A, N) at I = 1e-2) into the -o folder; prints the table.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+from activegran.analysis import states
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("directory", help="sweep directory (its points/*.h5 are read)")
+    p.add_argument("-o", "--output", help="folder for points.csv, table.md, states.png")
+    p.add_argument("-I", "--inertial-number", type=float, default=0.01,
+                   help="inertial number of the figure (default 0.01)")
+    args = p.parse_args(argv)
+    if not Path(args.directory, "points").is_dir():
+        print(f"state_table: {args.directory} has no points/ folder: give a sweep directory",
+              file=sys.stderr)
+        return 1
+    rows, skipped = states.sweep_states(args.directory)
+    table = states.markdown(rows)
+    print(table, end="")
+    for s in skipped:
+        print(f"state_table: skipped {s}", file=sys.stderr)
+    if args.output:
+        out = Path(args.output)
+        out.mkdir(parents=True, exist_ok=True)
+        states.write_csv(rows, out / "points.csv")
+        (out / "table.md").write_text(table)
+        if rows:
+            states.plot_states(rows, out / "states.png", args.inertial_number)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
