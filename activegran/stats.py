@@ -118,11 +118,13 @@ def orientation(hists, centres, order: int, grains: int, blocks: int = 10) -> di
 # ----------------------------------------------------------------------------- correlated series
 # Error bars that see long excursions (docs/model.md 6): blocks of BLOCK_TAUS integrated
 # autocorrelation times, at least MIN_BLOCKS of them; the drift test compares DRIFT_PARTS
-# consecutive parts of the window at the level DRIFT_ALPHA per quantity.
+# consecutive parts of the window at the level DRIFT_ALPHA per quantity, on a window of at
+# least DRIFT_MIN_TAUS autocorrelation times.
 BLOCK_TAUS = 5.0
 MIN_BLOCKS = 4
 DRIFT_PARTS = 4
 DRIFT_ALPHA = 0.01
+DRIFT_MIN_TAUS = 20.0
 
 
 def autocorrelation_time(values, window: float = 5.0) -> float:
@@ -175,9 +177,8 @@ def drift_test(values, parts: int = DRIFT_PARTS) -> dict:
     ``t_k = (m_k - m) / e_k``, is read as a t variable on (its blocks - 1) degrees of freedom
     and turned into the normal deviate ``z_k`` of the same tail probability (the errors come
     from a few blocks each); ``chi2 = sum_k z_k^2`` on ``parts - 1`` degrees of freedom.
-    Returns ``chi2``, ``p`` (its p-value; NaN when a part is too short to have an error), the
-    part means ``means`` and ``short``: a part holds fewer than ``MIN_BLOCKS`` blocks of
-    ``BLOCK_TAUS`` of its own autocorrelation times (the test is then not to be trusted)."""
+    Returns ``chi2``, ``p`` (its p-value; NaN when a part is too short to have an error) and
+    the part means ``means``."""
     from scipy.stats import chi2 as chi2_dist
     from scipy.stats import norm
     from scipy.stats import t as t_dist
@@ -185,12 +186,11 @@ def drift_test(values, parts: int = DRIFT_PARTS) -> dict:
     v = np.asarray(values, dtype=float)
     v = v[np.isfinite(v)]
     nan = float("nan")
-    out = dict(chi2=nan, p=nan, means=[], short=True)
+    out = dict(chi2=nan, p=nan, means=[])
     if v.size < parts * MIN_BLOCKS:
         return out
     pieces = np.array_split(v, parts)
     stats_ = [correlated_average(p) for p in pieces]
-    out["short"] = any(s["short"] for s in stats_)
     m = np.array([s["mean"] for s in stats_])
     e = np.array([s["error"] for s in stats_])
     dof = np.array([s["blocks"] - 1 for s in stats_], dtype=float)

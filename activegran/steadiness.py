@@ -3,9 +3,8 @@ summary (docs/model.md 6, "Steady and homogeneous").  Plain numpy: no Taichi her
 
 * **stationary**: for each of :data:`TESTED` (``mu``, ``phi``, ``delta_z``) the drift test
   :func:`activegran.stats.drift_test` does not reject the averaging window at the level
-  ``stats.DRIFT_ALPHA``, and the window is long enough to test (each of its
-  ``stats.DRIFT_PARTS`` parts holds ``stats.MIN_BLOCKS`` blocks of ``stats.BLOCK_TAUS`` of
-  its own autocorrelation times).
+  ``stats.DRIFT_ALPHA``, and the window is long enough to test (at least
+  ``stats.DRIFT_MIN_TAUS`` of its autocorrelation times).
 * **homogeneous**: at most ``1 - HOMOGENEOUS_SHARE`` of the window's samples are banded (a
   gas void spans the whole width of the cell, :mod:`activegran.homogeneity`).
 
@@ -35,7 +34,7 @@ def stationarity(series: dict) -> dict:
     ``stationary_note`` ("" or why not) and per name ``NAME_tau`` [samples].
     """
     out, notes, short, ps = {}, [], [], []
-    need = stats.MIN_BLOCKS * stats.BLOCK_TAUS
+    need = stats.DRIFT_MIN_TAUS
     for name in TESTED:
         v = np.asarray(series[name], dtype=float)
         v = v[np.isfinite(v)]
@@ -48,12 +47,12 @@ def stationarity(series: dict) -> dict:
             means = ", ".join(f"{m:.4g}" for m in test["means"])
             notes.append(f"{name} drifts (p = {test['p']:.2g}; the means of its "
                          f"{stats.DRIFT_PARTS} parts {means})")
-        elif test["short"] or not math.isfinite(test["p"]):
+        elif not math.isfinite(test["p"]) or not v.size >= need * tau:
             have = v.size / tau if v.size and math.isfinite(tau) else 0.0
             short.append(f"{name} ({have:.0f})")
     if short:
         notes.append(f"the window is too short to test {', '.join(short)} autocorrelation "
-                     f"times of the whole window; each quarter needs {need:.0f} of its own")
+                     f"times; {need:.0f} needed")
     out.update(stationary=not notes, stationary_p=min(ps) if ps else float("nan"),
                stationary_note="; ".join(notes))
     return out

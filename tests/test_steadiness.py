@@ -33,13 +33,14 @@ def test_a_series_too_short_for_its_autocorrelation_time_is_flagged():
 
 
 def test_the_drift_test_false_alarm_rate_on_stationary_series():
-    """At the level DRIFT_ALPHA = 1 %, on windows of at least 80 autocorrelation times (what the
-    stationarity verdict requires), the measured false-alarm rate stays below 4 %."""
+    """At the level DRIFT_ALPHA = 1 %, on windows of 25 to 5000 autocorrelation times (the
+    stationarity verdict needs at least 20), the measured false-alarm rate stays below 4 %
+    (6 % on the shortest windows, which measure 3-4 % on 1000 series)."""
     rng = np.random.default_rng(11)
-    for tau in (1.0, 10.0, 50.0):
-        p = np.array([stats.drift_test(ar1(5000, tau, rng))["p"] for _ in range(200)])
+    for n, tau in ((5000, 1.0), (5000, 10.0), (5000, 50.0), (1000, 40.0)):
+        p = np.array([stats.drift_test(ar1(n, tau, rng))["p"] for _ in range(200)])
         assert np.all(np.isfinite(p))
-        assert np.mean(p < stats.DRIFT_ALPHA) < 0.04, tau
+        assert np.mean(p < stats.DRIFT_ALPHA) < (0.04 if n / tau > 50 else 0.06), (n, tau)
 
 
 def test_the_drift_test_sees_a_drift_and_an_excursion():
@@ -67,7 +68,7 @@ def test_the_stationarity_verdict():
     assert ok["mu_tau"] == pytest.approx(5.0, rel=0.3)
     moved = steadiness.stationarity(series(rng, shift=0.02))
     assert not moved["stationary"] and "mu drifts" in moved["stationary_note"]
-    short = steadiness.stationarity(series(rng, n=300, tau=20.0))
+    short = steadiness.stationarity(series(rng, n=200, tau=40.0))
     assert not short["stationary"] and "too short to test" in short["stationary_note"]
 
 
