@@ -52,6 +52,7 @@ SUMMARY_KEYS = (
     "inertial_number", "activity", "mu", "phi", "coordination", "sliding_fraction",
     "delta_z", "delta_sigma", "axis_ex", "amp_ex", "amp_ex_floor", "angle_ev", "amp_ev",
     "amp_ev_floor", "frac_dz2", "sigma_yy", "kinetic_yy", "mu_kinetic", "strain_averaged",
+    "stationary", "homogeneous", "banded_share", "gas_fraction", "mu_tau", "delta_sigma_diff",
 )
 
 

@@ -13,6 +13,7 @@ import sys
 import time
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from activegran import analysis, sweep
@@ -157,6 +158,9 @@ def test_local_sweep_completes_then_rerun_does_nothing(finished):
     table = analysis.load_index(d)  # what `activegran analyze` reads
     assert set(analysis.REQUIRED_COLUMNS) <= set(table)
     assert table["dz_hist"].shape == (4, 24)
+    for verdict in ("stationary", "homogeneous"):   # 1 or 0, with the notes as text
+        assert set(table[verdict]) <= {0.0, 1.0} and f"{verdict}_note" in table
+    assert np.all(np.isfinite(table["banded_share"]))
     before = (d / "index.csv").read_bytes()
     stats = {p.name: p.stat().st_mtime_ns for p in (d / "points").iterdir()}
     t0 = time.perf_counter()
