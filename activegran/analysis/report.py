@@ -37,6 +37,7 @@ from activegran.analysis.figures import (
 )
 from activegran.analysis.fit_parameters import (
     CSV_FIELDS,
+    _estimate,
     _markdown,
     _normal_stress,
     _parameters,
@@ -137,7 +138,10 @@ def make_report(index, out_dir, *, rheology: RheologyFits | None = None,
 
     parameters = _parameters(table, rheo, rig, newt, qs, nsd, iso, cv, lim, nsd_ck)
     parameters["normal_stress_readings"] = {
-        name: _normal_stress(f) for name, f in nsd_readings.items()}
+        name: {**_normal_stress(f), "quasi_static": [
+            {"activity": float(a), **_estimate(v, e, "not in the index")} for a, v, e in
+            zip(qs["activity"], column(qs, name), column(qs, name + "_err"), strict=True)]}
+        for name, f in nsd_readings.items()}
     parameters["n_points_all"] = len(everything["activity"])
     parameters["left_out"] = selection.left_out(everything)
     if parameters["left_out"]:
@@ -333,8 +337,20 @@ def _readings_markdown(p: dict) -> list[str]:
              "sigma_xx / P - 1 (P the imposed pressure) and for (sigma_xx - sigma_yy) / P, of the "
              "contact stress and of each reading (docs/model.md 6).", "",
              "| quantity | c | note |", "|---|---|---|"]
-    for name, fit in p["normal_stress_readings"].items():
+    readings = p["normal_stress_readings"]
+    for name, fit in readings.items():
         lines.append(f"| {name} | {_md(fit['c'])} | {fit['c'].get('reason') or ''} |")
+    pairs = [("contact", "delta_sigma", "delta_sigma_diff")] + [
+        (r, f"delta_sigma_p_{r}", f"delta_sigma_{r}") for r in ("ck", "ca", "cka", "cs", "cks")]
+    lines += ["", "Quasi-static values (the smallest I of each A): sigma_xx / P - 1 over "
+              "(sigma_xx - sigma_yy) / P, per reading.", "",
+              "| A | " + " | ".join(r for r, _, _ in pairs) + " |",
+              "|---|" + "---|" * len(pairs)]
+    rows = readings["delta_sigma"]["quasi_static"]
+    for k, row in enumerate(rows):
+        cells = [f"{_md(readings[a]['quasi_static'][k])} / {_md(readings[b]['quasi_static'][k])}"
+                 for _, a, b in pairs]
+        lines.append(f"| {row['activity']:.4g} | " + " | ".join(cells) + " |")
     return lines + [""]
 
 
