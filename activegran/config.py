@@ -163,6 +163,12 @@ class Config:
 SECTIONS = {f.name: f.type for f in dataclasses.fields(Config)}
 _SECTION_CLASSES = {f.name: f.default_factory for f in dataclasses.fields(Config)}
 
+# The model a config's values describe: bump it when the physics of some config changes (a
+# default that changes the physics, a change of the equations of docs/model.md). A sweep point's
+# id names it with the values that differ from their defaults (activegran.sweep), and run files
+# record it (/parameters@model_version; files without it were written by version 1).
+MODEL_VERSION = 1
+
 # Systems advanced together (one launch, B systems) must agree on these keys; everything
 # else (I, A, seed, onset, barostat, locostat, run length and output intervals) may differ.
 SHARED_SECTIONS = ("contact", "engine", "preparation")

@@ -9,7 +9,8 @@ Layout (``SCHEMA_VERSION`` in ``/h5md@activegran_schema``)::
     /particles/grains/{theta, omega, delta_z, contact_count, sliding_count}/value (T, N)
     /particles/grains/{diameter, mass}             (N,) fixed
     /observables/<name>/{value, step, time}        (T,) series; kymograph: (T, W)
-    /parameters               config (TOML text), version, git_commit, seed
+    /parameters               config (TOML text), version, git_commit, seed;
+                              @model_version (config.MODEL_VERSION; absent: 1)
     /summary/<key>            one scalar per steady-state result (+ <key>_err)
 
 Every time-dependent dataset is chunked and resizable.  The file is flushed after each
@@ -35,6 +36,7 @@ from pathlib import Path
 import numpy as np
 
 from . import __version__
+from . import config as _config
 from .frame import Box, Frame
 from .runfile import RunFile, RunFileError, _detail, _h5py, as_str, text
 
@@ -130,6 +132,7 @@ def _skeleton(f, config_toml, seed, diameter, mass, attrs):
     p.create_dataset("version", data=text(__version__))
     p.create_dataset("git_commit", data=text(git_commit()))
     p.create_dataset("seed", data=int(seed))
+    p.attrs["model_version"] = _config.MODEL_VERSION   # the physics its config names
     for k, v in (attrs or {}).items():
         p.attrs[k] = text(v) if isinstance(v, str) else v
     f.create_group("observables")

@@ -5,18 +5,20 @@ start-up of each group; every run here has the same N so compiled kernels are re
 """
 
 import csv
+import dataclasses
 import os
 import shutil
 import signal
 import subprocess
 import sys
+import tarfile
 import time
 from pathlib import Path
 
 import numpy as np
 import pytest
 
-from activegran import analysis, sweep
+from activegran import analysis, config, sweep
 from activegran.analysis import cli as analysis_cli
 from activegran.config import ConfigError
 
@@ -141,6 +143,46 @@ def test_plan_groups_batches_equal_inertial_numbers(tmp_path):
     assert [[p.id for p in g] for g in cheap] == [[p.id for p in g] for g in split[::-1]]
     opts = sweep.from_dict({"sweep": {"order": "cheapest"}, "points": [{"flow.activity": 0}]})
     assert opts.options.order == "cheapest"
+
+
+def later_activegran(monkeypatch, section: str, **defaults):
+    """Act as a later activegran whose ``[section]`` has these defaults (new keys, or other
+    defaults of existing ones): what ``config.from_dict`` builds from then on."""
+    cls = config._SECTION_CLASSES[section]
+    fields = [(k, type(v), config._p(v)) for k, v in defaults.items()]
+    newer = dataclasses.make_dataclass(cls.__name__, fields, bases=(cls,), frozen=True)
+    monkeypatch.setitem(config._SECTION_CLASSES, section, newer)
+
+
+def test_point_ids_name_the_physics_not_the_keys(tmp_path, monkeypatch):
+    """An id is the model version and the values that differ from their defaults: a key a
+    later activegran adds at its default changes no id; a value, a default or the model
+    version that changes the physics changes it."""
+    s = sweep.load(write_sweep(tmp_path))
+    p = s.points[0]
+    text = sweep.physics_text(p.config)
+    assert text.splitlines()[0] == f"model_version = {config.MODEL_VERSION}"
+    assert "system.particles = 32" in text and "run.strain = 0.2" in text
+    assert "contact.friction" not in text and "engine" not in text   # at their defaults
+    ids = [q.id for q in s.points]
+    assert sweep.stored_point_id(p.toml, config.MODEL_VERSION) == p.id
+    with monkeypatch.context() as m:   # a later activegran adds contact.rolling_friction = 0
+        later_activegran(m, "contact", rolling_friction=0.0)
+        later = sweep.load(write_sweep(tmp_path))
+        assert "rolling_friction = 0.0" in later.points[0].toml   # its configs have the key,
+        assert [q.id for q in later.points] == ids                 # its ids are the same
+        assert sweep.stored_point_id(p.toml, 1) == p.id            # and so are an earlier file's
+        rolling = p.config.replace(contact__rolling_friction=0.1)
+        assert sweep.point_id(rolling) != p.id                     # a value that is not default
+    with monkeypatch.context() as m:   # a later activegran whose contact.friction is 0.5
+        later_activegran(m, "contact", friction=0.5)
+        assert sweep.stored_point_id(p.toml, 1) != p.id   # an earlier file's point is another one
+    with monkeypatch.context() as m:   # a later model: every point is a new one
+        m.setattr(config, "MODEL_VERSION", config.MODEL_VERSION + 1)
+        assert not set(q.id for q in sweep.load(write_sweep(tmp_path)).points) & set(ids)
+        assert sweep.stored_point_id(p.toml, 1) == p.id   # a file says which model wrote it
+        assert sweep.stored_point_id(p.toml, config.MODEL_VERSION) != p.id
+    assert sweep.stored_point_id("[contact]\nbogus = 1\n", 1) is None   # a key since removed
 
 
 # --------------------------------------------------------------------------- runs
@@ -330,3 +372,74 @@ def test_slurm_executor_needs_submitit_and_sbatch(tmp_path, monkeypatch):
     monkeypatch.setenv("PATH", str(tmp_path))  # no sbatch here
     with pytest.raises(ValueError, match="sbatch"):
         list(SlurmExecutor(tmp_path).run(len, [("x",)]))
+
+
+FIXTURE = Path(__file__).parent / "data" / "sweep_v1"   # made by make_fixture.py there
+
+
+def earlier_sweep_directory(target: Path) -> dict:
+    """The killed sweep of tests/data/sweep_v1 (written before point ids named the physics)
+    unpacked into ``target``: its files by what they are, and the inode of each."""
+    with tarfile.open(FIXTURE / "directory.tar.xz") as tar:
+        tar.extractall(target, filter="data")
+    points = target / "points"
+    files = dict(complete=next(points.glob("I0.2_*.h5")), part=next(points.glob("I0.4_*.h5.part")),
+                 checkpoint=next(points.glob("group-*.ckpt")))
+    return dict(files, inodes={k: f.stat().st_ino for k, f in files.items()},
+                complete_bytes=files["complete"].read_bytes(), index=read_index(target))
+
+
+@pytest.mark.parametrize("later", [False, True], ids=["same-keys", "key-added-later"])
+def test_a_sweep_directory_of_an_earlier_activegran_resumes_without_redoing(
+        tmp_path, monkeypatch, later):
+    """tests/data/sweep_v1: a 2-point sweep killed with its first point done and its second
+    one checkpointed, written by the activegran of before point ids named the physics.  Its
+    files are adopted under the new ids by their stored configs: the done point is not
+    redone (its file only renamed), the other resumes from its checkpoint (into its partial
+    file), the index lists both under their new ids.  ``key-added-later``: as a later
+    activegran with one config key more (at its default), its worker in this process, and
+    one new point that the checkpointed one would be batched with (it resumes alone)."""
+    d = tmp_path / "v1"
+    old = earlier_sweep_directory(d)
+    data = config.read_toml(FIXTURE / "sweep.toml")
+    if later:
+        later_activegran(monkeypatch, "flow", activity_noise=0.0)
+        monkeypatch.setattr(sweep.runner, "_make_executor", lambda *a: _InProcessExecutor())
+        data["points"] = [{"flow.inertial_number": 0.4, "flow.activity": 0.5}]
+    s = sweep.from_dict(data)
+    done, resumed = (next(p for p in s.points if p.config.flow.inertial_number == i
+                          and p.config.flow.activity == 0) for i in (0.2, 0.4))
+    assert not {p.file_name for p in s.points} & {f.name for f in (d / "points").iterdir()}
+    messages = []
+    opts = sweep.resolve_options(s.options, workers=1)
+    report = sweep.run(s, d, options=opts, progress=False, log=messages.append)
+    assert report.ok and not report.failed and not report.set_aside, messages
+    assert report.already_done == 1 and resumed.id in report.completed
+    assert sorted(report.completed) == sorted(p.id for p in s.points if p is not done)
+    new_checkpoint = sweep.group_checkpoint(d / "points", [resumed.id]).name
+    assert report.adopted == {old["complete"].name: done.file_name,
+                              old["part"].name: f"{resumed.file_name}.part",
+                              old["checkpoint"].name: new_checkpoint}, report.adopted
+    assert any(m.startswith("adopted 3 file(s)") for m in messages), messages
+    final = {p.id: d / "points" / p.file_name for p in s.points}
+    # the done point: its file renamed, never rewritten
+    assert final[done.id].stat().st_ino == old["inodes"]["complete"]
+    assert final[done.id].read_bytes() == old["complete_bytes"]
+    # the checkpointed one: continued in its partial file (a fresh start writes a new file)
+    assert final[resumed.id].stat().st_ino == old["inodes"]["part"]
+    assert leftovers(d) == []   # no partial file, checkpoint or lock under any name
+    rows = rows_by_id(d)
+    assert set(rows) == {p.id for p in s.points}
+    assert {pid: r["file"] for pid, r in rows.items()} == {
+        p.id: f"points/{p.file_name}" for p in s.points}
+    earlier = old["index"][0]
+    assert earlier["point_id"] == old["complete"].name[:-3]
+    assert {k: v for k, v in rows[done.id].items() if k not in ("point_id", "file")} == {
+        k: v for k, v in earlier.items() if k not in ("point_id", "file")}
+    again = sweep.run(s, d, options=opts, progress=False, log=messages.append)
+    assert again.already_done == len(s.points) and not again.completed and not again.adopted
+    # files say which model wrote them: a later model adopts none of them
+    monkeypatch.setattr(config, "MODEL_VERSION", config.MODEL_VERSION + 1)
+    names = sorted(f.name for f in (d / "points").iterdir())
+    assert sweep.runner._adopt(d / "points", sweep.from_dict(data).points) == ({}, [])
+    assert sorted(f.name for f in (d / "points").iterdir()) == names

@@ -47,19 +47,31 @@ Seeds come from the config (``system.seed``, default 1, the same packing for
 every point unless the sweep varies it).
 
 A point's id is ``I<I>_A<A>_<hash>``, the hash being the first 12 hex digits of
-the sha256 of its full effective config TOML (``Config.to_toml``): changing any
-value (or a new config key in a later activegran) makes a new point; nothing is
-ever overwritten.  Its run file is ``DIR/points/<id>.h5``, written as
-``<id>.h5.part`` and renamed when the run finished and checked out.  A point is
-done when its file opens, has status ``complete``, holds the config its name
-says and a summary with every index column finite.  Anything else found under
-that name (truncated, garbage, killed mid-write) is reported by name, moved aside
-to ``<id>.h5.corrupt-<n>`` and redone; a run that fails is kept as
+the sha256 of its physics text (:func:`~activegran.sweep.spec.physics_text`):
+``model_version = <config.MODEL_VERSION>`` and, sorted, one ``section.key = value``
+line per key whose value differs from its default.  Changing a value makes a new
+point (nothing is ever overwritten); a key that a later activegran adds at its
+default changes no id, and a developer who changes the physics of some config (a
+default, an equation of docs/model.md) bumps ``MODEL_VERSION``, which changes them
+all.  Run files record the model version (``/parameters@model_version``; none: 1).
+A directory written under other ids (an activegran of before this rule) is
+adopted: a run file, partial file or group checkpoint whose name is no point of the
+sweep but whose stored config and model version are one of its points is renamed
+to that point's name (a checkpoint with its partial files, its group resumed as
+it was), never redone nor removed; the index lists it under its new id.
+
+A point's run file is ``DIR/points/<id>.h5``, written as ``<id>.h5.part`` and
+renamed when the run finished and checked out.  A point is done when its file
+opens, has status ``complete``, holds the config its name says (the same physics
+text, under this activegran's defaults, and model version) and a summary with
+every index column finite.  Anything else found under that name (truncated,
+garbage, killed mid-write) is reported by name, moved aside to
+``<id>.h5.corrupt-<n>`` and redone; a run that fails is kept as
 ``<id>.h5.failed-<n>``.  Re-running the command resumes: finished points are
 never redone.  A killed sweep's partial files and group checkpoints are resumed or,
 for its own points planned in other groups, removed; those of points that are not
-the sweep's (another sweep file's, or an activegran version's whose configs had
-other keys) are kept and named in a note.
+the sweep's (another sweep file's, or an activegran version's with other keys
+that could not be adopted) are kept and named in a note.
 
 One sweep at a time: ``DIR/.sweep.lock`` is held (an exclusive ``flock``) by the
 sweep process (with Slurm, the submitting one) and says who holds it
@@ -129,8 +141,10 @@ from .spec import (
     SweepOptions,
     from_dict,
     load,
+    physics_text,
     point_id,
     resolve_options,
+    stored_point_id,
 )
 from .worker import CHECKPOINT_EVERY, CLAIM_WAIT_S, run_group
 
@@ -141,6 +155,6 @@ __all__ = [
     "SweepOptions", "SweepReport", "add_sweep_parser",
     "cpu_count", "estimate", "from_dict", "group_checkpoint", "group_lock", "held_groups",
     "index_row", "inspect_run_file", "load", "main", "particle_steps", "plan_groups",
-    "point_id", "points_in_use", "preparation_steps", "resolve_options", "run", "run_group",
-    "shear_steps", "sweep_main", "write_index",
+    "physics_text", "point_id", "points_in_use", "preparation_steps", "resolve_options", "run", "run_group",
+    "shear_steps", "stored_point_id", "sweep_main", "write_index",
 ]

@@ -33,10 +33,9 @@ def inspect_run_file(path, expected_toml: str | None = None) -> tuple[dict | Non
             if status != "complete":
                 return None, f"has status {status!r}, not 'complete' (killed or failed run)"
             if expected_toml is not None:
-                text = f["parameters/config"][()]
-                text = text.decode() if isinstance(text, bytes) else str(text)
-                if text != expected_toml:
-                    return None, "holds another config than its name says"
+                why = _config_differs(f, expected_toml)
+                if why is not None:
+                    return None, why
             if "summary" not in f:
                 return None, "has no summary"
             summary = {k: f["summary"][k][()] for k in f["summary"]}
@@ -60,6 +59,36 @@ def inspect_run_file(path, expected_toml: str | None = None) -> tuple[dict | Non
     if bad:
         return None, f"has non-finite {', '.join(bad)} in its summary"
     return summary, None
+
+
+def stored_config(f) -> tuple[str, int]:
+    """The config TOML text and model version a run file (open) was written with (files
+    of before ``config.MODEL_VERSION`` was recorded: version 1)."""
+    text = f["parameters/config"][()]
+    text = text.decode(errors="replace") if isinstance(text, bytes) else str(text)
+    return text, int(f["parameters"].attrs.get("model_version", 1))
+
+
+def _config_differs(f, expected_toml: str) -> str | None:
+    """Why the run file ``f`` does not hold the point of ``expected_toml``, or None: the same
+    physics (:func:`~activegran.sweep.spec.physics_text`: values that differ from this
+    activegran's defaults, model version), however many keys its activegran had."""
+    import tomllib
+
+    from .. import config as cfgmod
+    from .spec import physics_text
+
+    text, version = stored_config(f)
+    if version != cfgmod.MODEL_VERSION:
+        return (f"was written by model version {version}, not this activegran's "
+                f"{cfgmod.MODEL_VERSION}")
+    try:
+        stored = cfgmod.from_dict(tomllib.loads(text))
+    except ValueError as exc:   # TOMLDecodeError, ConfigError: a key this activegran lacks
+        return f"holds a config this activegran cannot read ({one_line(exc)})"
+    if physics_text(stored) != physics_text(cfgmod.from_dict(tomllib.loads(expected_toml))):
+        return "holds another config than its name says"
+    return None
 
 
 def _set_aside(path: Path, tag: str, name: str | None = None) -> Path:

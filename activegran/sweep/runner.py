@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import contextlib
+import os
 import sys
 import time
 from dataclasses import dataclass, field
@@ -12,7 +13,7 @@ from .executors import LocalExecutor, SlurmExecutor, cpu_count
 from .groups import plan_groups
 from .index import _set_aside, index_row, inspect_run_file, write_index
 from .locks import _drop, _held_after_wait, _in_use, _lock, _take, group_checkpoint
-from .spec import Point, Sweep, SweepError, SweepOptions, config_digest, id_digest
+from .spec import Point, Sweep, SweepError, SweepOptions, id_digest, stored_point_id
 from .worker import run_group
 
 
@@ -27,6 +28,7 @@ class SweepReport:
     failed: dict[str, str] = field(default_factory=dict)
     in_use: dict[str, str] = field(default_factory=dict)   # another process is running them
     set_aside: list[str] = field(default_factory=list)
+    adopted: dict[str, str] = field(default_factory=dict)  # earlier names -> this version's
     notes: list[str] = field(default_factory=list)         # e.g. a stale lock taken over
     seconds: float = 0.0
 
@@ -99,6 +101,14 @@ def run(sweep: Sweep, directory, *, options: SweepOptions | None = None, progres
             out.say(note)
         held = _held_after_wait(points_dir, out)   # a killed sweep's groups still running
         busy = {pid: h for h in held.values() for pid in h.get("points", "").split(",") if pid}
+        report.adopted, resumable = _adopt(points_dir, sweep.points, busy, held)
+        if report.adopted:
+            names = [f"{a} -> {b}" for a, b in report.adopted.items()]
+            note = (f"adopted {len(names)} file(s) named by earlier point ids ("
+                    f"{', '.join(names[:2])}{', ...' if len(names) > 2 else ''}): their configs "
+                    "are points of this sweep, kept and resumed under this activegran's ids")
+            report.notes.append(note)
+            out.say(note)
         rows: dict[str, dict] = {}
         todo: list[Point] = []
         for p in sweep.points:
@@ -125,7 +135,7 @@ def run(sweep: Sweep, directory, *, options: SweepOptions | None = None, progres
         if todo:
             with _terminate_as_interrupt():
                 _run_points(todo, points_dir, opts, rows, report, index, progress, out,
-                            held)
+                            held, resumable)
     report.seconds = time.perf_counter() - t0
     return report
 
@@ -152,9 +162,8 @@ def _clear_stale(points_dir: Path, groups, held=None, ours=()) -> list[str]:
     sweep's other points removed (their points are redone).  The files of groups another
     process holds (``held``: :func:`held_groups`) are left alone; free group locks are
     removed.  Partial files and checkpoints of points that are not this sweep's (``ours``:
-    the ids of all its points) are kept: another sweep file's, or an activegran version's
-    whose configs had other keys (a point's id hashes its whole config).  Returns their
-    names."""
+    the ids of all its points) are kept: another sweep file's, or another activegran's
+    that :func:`_adopt` did not take (:func:`_foreign`).  Returns their names."""
     keep = set()
     for g in groups:
         ckpt = group_checkpoint(points_dir, [p.id for p in g])
@@ -171,8 +180,7 @@ def _clear_stale(points_dir: Path, groups, held=None, ours=()) -> list[str]:
                          *points_dir.glob("*.tmp"), *points_dir.glob("*.new")]):
         if stale.name in keep:
             continue
-        theirs = _point_digests(stale)
-        if theirs and not theirs & digests:
+        if _foreign(stale, digests):
             foreign.append(stale.name)
         else:
             stale.unlink(missing_ok=True)
@@ -184,17 +192,108 @@ def _clear_stale(points_dir: Path, groups, held=None, ours=()) -> list[str]:
     return foreign
 
 
-def _point_digests(path: Path) -> set[str]:
-    """The config digests of the points a leftover file belongs to: from the name of a
-    partial run file (``<id>.h5.part``), from the configs of a readable group checkpoint;
-    empty for anything else (temporary files, damaged checkpoints)."""
+def _foreign(path: Path, digests: set[str]) -> bool:
+    """Whether a leftover is not this sweep's (``digests``: of its point ids), so kept: a
+    partial run file whose name is none of its points; a readable group checkpoint none of
+    whose configs is one of its points as this activegran writes it (another sweep file's,
+    or another activegran's with other keys that :func:`_adopt` did not take).  Temporary
+    files and damaged checkpoints are not (removed)."""
+    from .. import config as cfgmod
     from ..checkpoint import stored_configs
 
     if path.name.endswith((".h5.part", ".h5.part.new")):
-        return {id_digest(path.name.split(".h5.part")[0])}
+        return id_digest(path.name.split(".h5.part")[0]) not in digests
     if path.suffix != ".ckpt":
-        return set()
-    return {config_digest(text) for text in stored_configs(path) or ()}
+        return False
+    texts = stored_configs(path)
+    if not texts:
+        return False
+    for text in texts:
+        pid = stored_point_id(text, cfgmod.MODEL_VERSION)
+        if pid is not None and id_digest(pid) in digests and _written_here(text):
+            return False
+    return True
+
+
+def _written_here(text: str) -> bool:
+    """A config TOML text exactly as this activegran writes it (the same keys)."""
+    import tomllib
+
+    from .. import config as cfgmod
+
+    try:
+        return cfgmod.from_dict(tomllib.loads(text)).to_toml() == text
+    except ValueError:
+        return False
+
+
+def _run_file_point(path: Path) -> str | None:
+    """The id (this activegran's) of the point a run file or partial one holds: its stored
+    config and model version (:func:`~activegran.sweep.index.stored_config`); None when it
+    cannot be read (damaged, open for writing) or its config is not readable here."""
+    from ..io import open_run
+    from .index import stored_config
+
+    try:
+        with open_run(path) as f:
+            text, version = stored_config(f)
+    except Exception:  # noqa: BLE001 - h5py raises many kinds on damaged files
+        return None
+    return stored_point_id(text, version)
+
+
+def _adopt(points_dir: Path, points, busy=(), held=None) -> tuple[dict[str, str], list[list[str]]]:
+    """Files named by other point ids (an activegran of before the ids named the physics
+    alone, module docstring) whose stored configs are points of this sweep: renamed to
+    this activegran's names, so that they are never redone nor removed.
+
+    Run files ``<id>.h5``: the point of their config and model version
+    (:func:`_run_file_point`).  Group checkpoints: the points of their configs (model
+    version 1: they record none, and only those written before the ids named the physics
+    need adopting), taken with the partial files ``<id>.h5.part`` of those points (found
+    the same way) when every point has one, under an earlier name only, and none is done:
+    the group resumes from it.
+    Left alone: the files of groups a live process holds (``busy``: their point ids;
+    ``held``: their locks), files open for writing, unreadable ones, partial files no
+    checkpoint resumes, and any whose new name is taken.  Returns ``{old name: new name}``
+    and the point ids of each checkpoint taken (groups to run as they were)."""
+    from ..checkpoint import stored_configs
+
+    planned = {p.id for p in points}
+    renamed: dict[str, str] = {}
+    parts: dict[str, Path] = {}
+    for path in sorted(points_dir.iterdir()):
+        suffix = next((x for x in (".h5", ".h5.part") if path.name.endswith(x)), None)
+        stem = path.name[: -len(suffix)] if suffix else None
+        if stem is None or stem in planned or stem in busy:
+            continue
+        new = _run_file_point(path)
+        if new not in planned:
+            continue
+        if suffix == ".h5.part":
+            parts.setdefault(new, path)
+        elif not (points_dir / f"{new}.h5").exists():
+            os.replace(path, points_dir / f"{new}.h5")
+            renamed[path.name] = f"{new}.h5"
+    held_ckpts = {lock.with_suffix(".ckpt").name for lock in (held or {})}
+    groups = []
+    for ckpt in sorted(points_dir.glob("group-*.ckpt")):
+        ids = [stored_point_id(text, 1) for text in stored_configs(ckpt) or ()]
+        if (ckpt.name in held_ckpts or not ids or not set(ids) <= planned
+                or len(set(ids)) < len(ids)):
+            continue
+        target = group_checkpoint(points_dir, ids)
+        part = {pid: points_dir / f"{pid}.h5.part" for pid in ids}
+        if (target.exists() or any((points_dir / f"{pid}.h5").exists() for pid in ids)
+                or not all(pid in parts and not part[pid].exists() for pid in ids)):
+            continue
+        for pid in ids:
+            os.replace(parts[pid], part[pid])
+            renamed[parts[pid].name] = part[pid].name
+        os.replace(ckpt, target)
+        renamed[ckpt.name] = target.name
+        groups.append(ids)
+    return renamed, groups
 
 
 def _make_executor(opts: SweepOptions, directory: Path, workers: int):
@@ -204,7 +303,7 @@ def _make_executor(opts: SweepOptions, directory: Path, workers: int):
 
 
 def _run_points(todo, points_dir, opts, rows, report, index, progress, out: _Output,
-                held=None):
+                held=None, resumable=()):
     directory = points_dir.parent
     if opts.executor == "slurm":
         workers = max(1, opts.slurm.array_parallelism)
@@ -213,17 +312,21 @@ def _run_points(todo, points_dir, opts, rows, report, index, progress, out: _Out
         cores = cpu_count()
         workers = opts.workers or cores
         threads = opts.threads or max(1, cores // workers)
-    groups = plan_groups(todo, opts.batch, workers, opts.order)
+    by_id = {p.id: p for p in todo}
+    # the groups of checkpoints adopted from earlier names continue as they were
+    kept = [[by_id[pid] for pid in ids] for ids in resumable if set(ids) <= set(by_id)]
+    taken = {p.id for g in kept for p in g}
+    groups = kept + plan_groups([p for p in todo if p.id not in taken], opts.batch, workers,
+                                opts.order)
     foreign = _clear_stale(points_dir, groups, held, {*rows, *(p.id for p in todo)})
     if foreign:
         note = (f"kept {len(foreign)} partial file(s) or checkpoint(s) of points not in this "
                 f"sweep ({', '.join(foreign[:3])}{', ...' if len(foreign) > 3 else ''}): "
                 "another sweep file's, or written by an activegran whose configs had other "
-                "keys (a point's id hashes its whole config); resume them with that file or "
-                "version, or delete them")
+                "keys and that could not be adopted; resume them with that file or version, "
+                "or delete them")
         report.notes.append(note)
         out.say(note)
-    by_id = {p.id: p for p in todo}
     tasks = [(str(points_dir), [(p.id, p.toml) for p in g], threads) for g in groups]
     executor = _make_executor(opts, directory, workers)
     left = len(todo)

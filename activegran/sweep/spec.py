@@ -12,6 +12,7 @@ import dataclasses
 import hashlib
 import itertools
 import math
+import tomllib
 from dataclasses import dataclass, field
 
 from .. import config as cfgmod
@@ -66,15 +67,43 @@ class Sweep:
     source: str = "sweep"
 
 
-def point_id(cfg: Config) -> str:
-    """``I<I>_A<A>_<config_digest>``: stable, readable, unique."""
-    digest = config_digest(cfg.to_toml())
+def physics_text(cfg: Config, model_version: int | None = None) -> str:
+    """What a point's id names: ``model_version = <V>`` (``config.MODEL_VERSION`` unless
+    given) then, sorted, one ``section.key = value`` line per key whose value differs from
+    its default.  A key at its default adds nothing, so a key that a later activegran adds
+    at its default leaves the text (and the id) as it was."""
+    version = cfgmod.MODEL_VERSION if model_version is None else int(model_version)
+    lines = []
+    for sec in cfgmod.SECTIONS:
+        body = getattr(cfg, sec)
+        for f in dataclasses.fields(body):
+            value = getattr(body, f.name)
+            if value != f.default:
+                lines.append(f"{sec}.{f.name} = {cfgmod._toml_value(value)}")
+    return "\n".join([f"model_version = {version}", *sorted(lines)]) + "\n"
+
+
+def config_digest(cfg: Config, model_version: int | None = None) -> str:
+    """The first 12 hex digits of the sha256 of :func:`physics_text`: the end of a point's id."""
+    return hashlib.sha256(physics_text(cfg, model_version).encode()).hexdigest()[:12]
+
+
+def point_id(cfg: Config, model_version: int | None = None) -> str:
+    """``I<I>_A<A>_<config_digest>``: stable, readable, unique (module docstring of
+    :mod:`activegran.sweep`)."""
+    digest = config_digest(cfg, model_version)
     return f"I{cfg.flow.inertial_number:g}_A{cfg.flow.activity:g}_{digest}"
 
 
-def config_digest(toml: str) -> str:
-    """The first 12 hex digits of the sha256 of a config TOML text: the end of a point's id."""
-    return hashlib.sha256(toml.encode()).hexdigest()[:12]
+def stored_point_id(toml: str, model_version: int) -> str | None:
+    """The id of the point a stored config TOML text (a run file's ``/parameters/config``, a
+    checkpoint's configs) describes under this activegran's defaults, for the model version
+    that wrote it; None when this activegran cannot read it."""
+    try:
+        cfg = cfgmod.from_dict(tomllib.loads(toml))
+    except (ValueError, TypeError):   # TOMLDecodeError, ConfigError (a key since removed)
+        return None
+    return point_id(cfg, model_version)
 
 
 def id_digest(pid: str) -> str:
