@@ -98,6 +98,8 @@ def voids(gas: np.ndarray, offset: float, lx: float) -> tuple[np.ndarray, int]:
 
     ny, nx = gas.shape
     labels, count = ndimage.label(gas)
+    if count == 0:
+        return labels, 0
     parent = np.arange(count + 1)
 
     def find(a):

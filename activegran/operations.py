@@ -85,7 +85,7 @@ class Sampler:
         strain, time_, step = (c[b] for c in view["clock"])
         hist_x, hist_v, dz = view["hist_x"][b], view["hist_v"][b], view["delta_z"][b]
         dz_hist = np.histogram(dz, bins=DZ_BINS)[0]
-        fr = sim.frame(b)
+        fr = sim.frame(b, fields=view)
         if not t.profile_bins:
             t.profile_bins = homogeneity.profile_bins(fr.box)
         hom = homogeneity.measure(fr.position, fr.diameter, fr.box, fr.velocity, fr.theta,
@@ -164,6 +164,7 @@ def observe(sim) -> dict:
     sim._observed = dict(
         at=sim.step_count, hist_x=e.hist_x.to_numpy(), hist_v=e.hist_v.to_numpy(),
         delta_z=e.delta_z.to_numpy(), acc=e.acc.to_numpy(), acc_steps=e.acc_steps.to_numpy(),
+        x=e.x.to_numpy(), u=e.u.to_numpy(), theta=e.theta.to_numpy(),
         clock=(e.strain.to_numpy(), e.time.to_numpy(), e.steps.to_numpy()))
     return sim._observed
 

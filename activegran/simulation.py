@@ -355,20 +355,31 @@ class Simulation:
             bar.close()
         self.wall_time = _time.perf_counter() - t0
 
-    def frame(self, b: int = 0) -> Frame:
-        """The present state of system b as a plain-numpy :class:`Frame`."""
+    def frame(self, b: int = 0, fields: dict | None = None) -> Frame:
+        """The present state of system b as a plain-numpy :class:`Frame`; ``fields``: the
+        engine's ``x, u, theta, delta_z`` of every system already copied this step
+        (:func:`activegran.operations.observe`), else they are copied here."""
         e = self.engine
-        sl = lambda name: getattr(e, name).to_numpy()[b]  # noqa: E731
+        if fields is not None:
+            sl = lambda name: fields[name][b]  # noqa: E731
+        else:
+            sl = lambda name: getattr(e, name).to_numpy()[b]  # noqa: E731
         lx, ly, off = float(e.lx[b]), float(e.ly[b]), float(e.offset[b])
         box = Box(lx, ly, geometry.wrap_offset(off, lx))  # offset in [-lx/2, lx/2)
         # the engine wraps at neighbour builds only: wrap here (with the velocity jump)
         position, velocity = geometry.wrap(sl("x"), sl("u"), box.lx, box.ly, box.offset,
                                            float(e.shear_rate[b]) * box.ly)
         return Frame(
-            position=position, diameter=sl("diameter"), box=box,
+            position=position, diameter=self._diameters()[b], box=box,
             delta_z=sl("delta_z"), theta=sl("theta"), velocity=velocity,
             time=float(e.time[b]), strain=float(e.strain[b]), step=int(e.steps[b]),
         )
+
+    def _diameters(self) -> np.ndarray:
+        """The engine's grain diameters of every system (fixed once the systems are made)."""
+        if getattr(self, "_diameter_copy", None) is None:
+            self._diameter_copy = self.engine.diameter.to_numpy()
+        return self._diameter_copy
 
     def check_health(self, stage: str):
         """Stop every system in trouble (:func:`activegran.health.check`, :meth:`_fail`);
