@@ -157,3 +157,26 @@ def test_mp4_without_ffmpeg_names_the_fix(run_file, tmp_path, monkeypatch):
         with pytest.raises(ValueError, match="ffmpeg not found: pip install imageio-ffmpeg, or ask for a"):
             render(run_file, flag, tmp_path / "v.mp4")
     assert render(run_file, "--kymograph-video", tmp_path / "k.gif", "--width", 128) == 0
+
+
+def test_profile_kymograph_of_a_run_and_of_a_file_without_profiles(run_file, tmp_path, capsys):
+    import shutil
+
+    import h5py
+
+    from activegran.cli import main
+    from activegran.render.profiles import read_profiles
+
+    p = read_profiles(run_file)
+    assert p["phi"].shape == (len(p["strain"]), p["phi"].shape[1]) and np.all(p["phi"] >= 0)
+    assert main(["render", str(run_file), "--profile-kymograph", str(tmp_path / "p.png"),
+                 "-q"]) == 0
+    assert imageio.imread(tmp_path / "p.png").shape[2] in (3, 4)
+    old = tmp_path / "old.h5"
+    shutil.copyfile(run_file, old)
+    with h5py.File(old, "a") as f:
+        del f["observables/phi_profile"]
+    assert main(["render", str(old), "--profile-kymograph", str(tmp_path / "q.png")]) == 2
+    err = capsys.readouterr().err
+    assert "holds no profiles" in err and len(err.strip().splitlines()) == 1
+    assert not (tmp_path / "q.png").exists()
