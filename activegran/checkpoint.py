@@ -27,7 +27,7 @@ from pathlib import Path
 
 import numpy as np
 
-from . import __version__
+from . import __version__, steadiness
 from .io import RunFileError, _h5py
 
 CHECKPOINT_SCHEMA = 1
@@ -145,8 +145,9 @@ def describe(run_file) -> str:
         samples = obs["mu/value"].shape[0] if "mu" in obs else 0
         strain = float(obs["strain/value"][-1]) if samples and "strain" in obs else 0.0
         summary = f["summary"] if "summary" in f else None
-        verdicts = verdict_text({k: summary[k][()] for k in VERDICT_KEYS if k in summary}
-                                if summary is not None else {})
+        verdicts = steadiness.verdict_text(
+            {k: summary[k][()] for k in steadiness.VERDICT_KEYS if k in summary}
+            if summary is not None else {})
     host = peek(ckpt) if ckpt.exists() else None
     where = f"N={n}, {frames} frames, {samples} samples, strain {strain:.3g}"
     if host is not None:
@@ -165,25 +166,6 @@ def describe(run_file) -> str:
         return (f"{run_file}: truncated ({how}, no checkpoint: rerun it); {where} "
                 f"(every frame written before the end is readable)")
     return f"{run_file}: status {status!r}; {where}"
-
-
-VERDICT_KEYS = ("stationary", "stationary_note", "homogeneous", "homogeneous_note",
-                "banded_share")
-
-
-def verdict_text(summary: dict) -> str:
-    """``stationary = true, homogeneous = false (banded from ...)``: a summary's verdicts in
-    one phrase ("" when it has none: written before they existed)."""
-    from .runfile import as_str
-
-    parts = []
-    for key in ("stationary", "homogeneous"):
-        if key not in summary:
-            continue
-        why = str(as_str(summary.get(f"{key}_note", "")) or "")
-        ok = bool(np.asarray(summary[key]))
-        parts.append(f"{key} = {str(ok).lower()}" + (f" ({why})" if why and not ok else ""))
-    return ", ".join(parts)
 
 
 def _fsync_dir(directory: Path):

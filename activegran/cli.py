@@ -1,6 +1,10 @@
 """Command line: ``activegran run | bench | render | export | demo | sweep | analyze | info | config``.
 
-Every user error ends in one line on stderr and exit code 2.
+Every user error ends in one line on stderr and exit code 2.  A run file that another
+process has open for writing (an ``activegran run`` or sweep still going) is not damaged:
+``info``, ``render``, ``export`` and ``analyze`` say "<file> is in use by another process"
+(with the writer's pid when the file names it) and exit with code 3: wait, then try again.
+Interrupted (Ctrl-C, SIGTERM): 128 + the signal number.
 """
 
 from __future__ import annotations
@@ -155,8 +159,8 @@ def _resume(args) -> int:
 
 def format_summary(s: dict, path, sim=None, note: str | None = None) -> str:
     """The closing one-screen summary of a run (``note``: how the transient was chosen)."""
-    from .checkpoint import verdict_text
     from .observables import orientation_text
+    from .steadiness import verdict_text
 
     def pm(key, fmt=".4f"):
         v, e = s[key], s.get(key + "_err", float("nan"))
@@ -213,7 +217,7 @@ def main(argv=None) -> int:
     args = _parser().parse_args(argv)
     from .backend import BackendError
     from .errors import Interrupted, SimulationError
-    from .io import RunFileError
+    from .io import RunFileError, RunFileInUse
 
     try:
         if args.command == "run":
@@ -236,6 +240,9 @@ def main(argv=None) -> int:
             return analyze_main(args)
         if getattr(args, "handler", None) is not None:  # render, export, demo
             return args.handler(args)
+    except RunFileInUse as exc:   # not damaged: another process is writing it
+        print(f"activegran: {joined(exc)}", file=sys.stderr)
+        return 3
     except (ConfigError, UsageError, RunFileError, BackendError, SimulationError,
             ValueError, OSError) as exc:
         text = joined(exc) or type(exc).__name__   # always one line

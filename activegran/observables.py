@@ -178,8 +178,9 @@ def steady_state(cfg, track, homogeneous_only: bool = False) -> dict:
 
     t = track
     keep = [k for k, s in enumerate(t.samples) if s["strain"] >= cfg.run.transient_strain]
+    names = set(AVERAGED).union(*(t.samples[k] for k in keep))   # old checkpoints: fewer
     series = {key: np.array([t.samples[k].get(key, np.nan) for k in keep], dtype=float)
-              for key in set(t.samples[keep[0]]) | set(AVERAGED)} if keep else {}
+              for key in names} if keep else {}
     strains = series.get("strain", np.zeros(0))
     spacing = float(np.mean(np.diff(strains))) if len(strains) > 1 else float("nan")
     out = dict(inertial_number=cfg.flow.inertial_number, activity=cfg.flow.activity)

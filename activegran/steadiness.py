@@ -112,3 +112,22 @@ def homogeneous_samples(strain, banded) -> np.ndarray:
     for first, last in episodes(strain, banded):
         keep[first:last + 1] = False
     return keep
+
+
+VERDICT_KEYS = ("stationary", "stationary_note", "homogeneous", "homogeneous_note")
+
+
+def verdict_text(summary: dict) -> str:
+    """``stationary = true, homogeneous = false (banded from ...)``: a summary's verdicts in
+    one phrase, each failed one with its note ("" when there are none: a summary written
+    before they existed)."""
+    from .runfile import as_str
+
+    parts = []
+    for key in ("stationary", "homogeneous"):
+        if key not in summary:
+            continue
+        why = str(as_str(summary.get(f"{key}_note", "")) or "")
+        ok = bool(np.asarray(summary[key]))
+        parts.append(f"{key} = {str(ok).lower()}" + (f" ({why})" if why and not ok else ""))
+    return ", ".join(parts)
