@@ -25,9 +25,11 @@ The read-only :class:`~activegran.runfile.RunFile` wrapper (one-line errors) liv
 from __future__ import annotations
 
 import contextlib
+import errno
 import os
 import re
 import shutil
+import socket
 import subprocess
 import sys
 import time as _time
@@ -38,7 +40,7 @@ import numpy as np
 from . import __version__
 from . import config as _config
 from .frame import Box, Frame
-from .runfile import RunFile, RunFileError, _detail, _h5py, as_str, text
+from .runfile import RunFile, RunFileError, RunFileInUse, _detail, _h5py, as_str, text
 
 SCHEMA_VERSION = 2
 # Schema 1 (before the axial e-x statistics): its summary has angle_fx / amp_fx / angle_fv /
@@ -137,6 +139,14 @@ def _skeleton(f, config_toml, seed, diameter, mass, attrs):
         p.attrs[k] = text(v) if isinstance(v, str) else v
     f.create_group("observables")
     f.attrs["status"] = text("running")
+    _name_writer(f)
+
+
+def _name_writer(f):
+    """Who has the file open for writing (``/@writer_pid``, ``/@writer_host``): named when a
+    reader finds it locked (:class:`RunFileInUse`)."""
+    f.attrs["writer_pid"] = os.getpid()
+    f.attrs["writer_host"] = text(socket.gethostname())
 
 
 class RunWriter:
@@ -187,6 +197,7 @@ class RunWriter:
         if "summary" in f:
             del f["summary"]
         f.attrs["status"] = text("running")
+        _name_writer(f)
         if "failure" in f.attrs:
             del f.attrs["failure"]
         self.n = int(f["particles/grains/diameter"].shape[0])
@@ -324,6 +335,8 @@ def open_run(path) -> RunFile:
     try:
         raw = h5py.File(p, "r")
     except OSError as exc:
+        if _locked(exc):
+            raise _in_use(p) from None
         raise RunFileError(
             f"{p} is not a readable HDF5 file (truncated or corrupt?): {_detail(exc)}") from None
     f = RunFile(raw, p)
@@ -333,6 +346,31 @@ def open_run(path) -> RunFile:
         raw.close()
         raise
     return f
+
+
+def _locked(exc: OSError) -> bool:
+    """HDF5 could not lock the file: another process has it open for writing (errno 11)."""
+    return (isinstance(exc, BlockingIOError) or exc.errno in (errno.EAGAIN, errno.EWOULDBLOCK)
+            or "unable to lock file" in str(exc).lower())
+
+
+def _in_use(p: Path) -> RunFileInUse:
+    """The error for a run file another process writes, naming the writer that the file
+    names (read without locking, attributes only) when it is still alive."""
+    h5py = _h5py()
+    try:
+        with h5py.File(p, "r", locking=False) as f:
+            pid, host = int(f.attrs["writer_pid"]), as_str(f.attrs.get("writer_host", ""))
+    except Exception:  # noqa: BLE001 - mid-write, an older file without the attributes
+        return RunFileInUse(p)
+    if host in ("", socket.gethostname()):
+        try:
+            os.kill(pid, 0)
+        except ProcessLookupError:   # gone: some other process holds the file
+            return RunFileInUse(p)
+        except OSError:              # alive, another user's
+            pass
+    return RunFileInUse(p, pid, str(host) or None)
 
 
 def _check_run_file(f: RunFile, p: Path):

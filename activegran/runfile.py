@@ -1,7 +1,8 @@
 """A run file open for reading: :class:`RunFile`, the h5py object with one-line errors.
 
 Damage inside a file (a bad B-tree, heap or object header, a member missing, data cut
-short) reaches the reader as one :class:`RunFileError` naming the file and the member.
+short) reaches the reader as one :class:`RunFileError` naming the file and the member; a
+file another process is writing, as :class:`RunFileInUse`.
 Also how strings are stored in run files (:func:`text`, :func:`as_str`). :mod:`activegran.io`
 opens run files (``open_run``) and re-exports these names. No Taichi here.
 """
@@ -15,6 +16,24 @@ import numpy as np
 
 class RunFileError(ValueError):
     """A run file is missing, unreadable or not an activegran file (one-line message)."""
+
+
+IN_USE = "is in use by another process"   # what RunFileInUse says after the path
+
+
+class RunFileInUse(RunFileError):
+    """A run file another process has open for writing (HDF5 could not lock it): not damaged,
+    in use (``activegran`` exits with code 3).  ``pid``, ``host``: its writer, when the file
+    names it (``/@writer_pid``, ``/@writer_host``) and it is still there."""
+
+    def __init__(self, path, pid: int | None = None, host: str | None = None):
+        who = f"an activegran run, pid {pid}" + (f" on {host}" if host else "") if pid else ""
+        super().__init__(f"{path} {IN_USE}{f' ({who})' if who else ''}: "
+                         "wait for it to finish (or stop it), then try again")
+        self.path, self.pid, self.host = Path(path), pid, host
+
+    def __reduce__(self):   # pickled (a worker's error) with its own arguments
+        return type(self), (self.path, self.pid, self.host)
 
 
 def _h5py():

@@ -38,12 +38,38 @@ def analyze_main(args) -> int:
     if not csv_path.is_file():
         raise AnalyzeError(f"{csv_path} does not exist (run activegran sweep first)")
     out = Path(args.output) if args.output else folder / "report"
+    _files_not_in_use(csv_path, folder)
     from activegran.analysis import analyze
 
     rep = analyze(source, out, homogeneous=getattr(args, "homogeneous_only", False))
     print(f"activegran analyze: {len(rep.files)} files in {rep.out_dir} "
           f"(see {Path(rep.out_dir) / 'report.md'})")
     return 0
+
+
+def _files_not_in_use(csv_path: Path, folder: Path):
+    """Raise :class:`~activegran.runfile.RunFileInUse` (exit code 3) for the first run file of
+    the index that another process has open for writing; the report would read it half
+    written.  Files that are missing or damaged are the report's to name."""
+    import csv
+
+    from activegran.io import RunFileError, RunFileInUse, open_run
+
+    try:
+        with open(csv_path, newline="") as fh:
+            names = [row.get("file") for row in csv.DictReader(fh)]
+    except (OSError, UnicodeDecodeError, csv.Error):
+        return   # the report names what is wrong with the index
+    for name in names:
+        path = folder / name if name else None
+        if path is None or not path.is_file():
+            continue
+        try:
+            open_run(path).close()
+        except RunFileInUse:
+            raise
+        except RunFileError:
+            continue
 
 
 __all__ = ["AnalyzeError", "add_analyze_parser", "analyze_main"]

@@ -9,6 +9,7 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from ..runfile import IN_USE
 from .executors import LocalExecutor, SlurmExecutor, cpu_count
 from .groups import plan_groups
 from .index import _set_aside, index_row, inspect_run_file, write_index
@@ -124,6 +125,10 @@ def run(sweep: Sweep, directory, *, options: SweepOptions | None = None, progres
             summary, why = inspect_run_file(final, p.toml)
             if why is None:
                 rows[p.id] = index_row(p, summary)
+                continue
+            if why.startswith(IN_USE):   # another process has it open: not ours to move
+                report.in_use[p.id] = f"{final} {why}"
+                out.say(f"IN USE {p.id}: {final} {why}; not run here")
                 continue
             moved = _set_aside(final, "corrupt")
             report.set_aside.append(str(final))
