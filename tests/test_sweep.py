@@ -1,7 +1,8 @@
-"""Sweeps: file format, ids, batching plan, resume, kill, damaged files.
+"""Sweeps: file format, ids, batching plan, resume, kill, damaged files, upgrades.
 
 Tiny points (N = 32, strain 0.2, preparation 1 tau) so the cost is mostly the Taichi
-start-up of each group; every run here has the same N so compiled kernels are reused.
+start-up of each group; every run here has the same N so compiled kernels are reused
+(but the directory of an earlier activegran, tests/data/sweep_v1: N = 24, strain 0.05).
 """
 
 import csv
