@@ -51,8 +51,8 @@ def stationarity(series: dict) -> dict:
             have = v.size / tau if v.size and math.isfinite(tau) else 0.0
             short.append(f"{name} ({have:.0f})")
     if short:
-        notes.append(f"the window is too short to test {', '.join(short)} autocorrelation "
-                     f"times; {need:.0f} needed")
+        notes.append(f"the window is too short to test {', '.join(short)}: it holds that "
+                     f"many autocorrelation times, {need:.0f} needed")
     out.update(stationary=not notes, stationary_p=min(ps) if ps else float("nan"),
                stationary_note="; ".join(notes))
     return out
@@ -78,8 +78,9 @@ def homogeneity(strain, samples: dict) -> dict:
 
     Returns ``homogeneous`` (bool), ``banded_share`` (the share of banded samples),
     ``banded_episodes``, the longest episode's ``band_start``, ``band_end`` [strain] and
-    ``band_gas_fraction`` (the largest gas fraction in it), ``first_band_strain``,
-    ``gas_fraction_max`` and ``homogeneous_note`` ("" or the warning line).
+    ``band_gas_fraction`` (the largest gas fraction in it), ``first_band_strain`` (where the
+    first episode begins), ``last_band_strain`` (where the last one ends), ``gas_fraction_max``
+    and ``homogeneous_note`` ("" or the warning line).
     """
     strain = np.asarray(strain, dtype=float)
     banded = np.asarray(samples["banded"], dtype=float)
@@ -89,6 +90,7 @@ def homogeneity(strain, samples: dict) -> dict:
     eps = episodes(strain, banded)
     out = dict(banded_share=share, banded_episodes=len(eps), band_start=nan, band_end=nan,
                band_gas_fraction=nan, first_band_strain=float(strain[eps[0][0]]) if eps else nan,
+               last_band_strain=nan,
                gas_fraction_max=float(np.nanmax(gas)) if gas.size else nan)
     out["homogeneous"] = bool(banded.size) and share <= 1.0 - HOMOGENEOUS_SHARE
     note = ""
@@ -96,10 +98,13 @@ def homogeneity(strain, samples: dict) -> dict:
         first, last = max(eps, key=lambda e: strain[e[1]] - strain[e[0]])
         out.update(band_start=float(strain[first]), band_end=float(strain[last]),
                    band_gas_fraction=float(np.nanmax(gas[first:last + 1])))
-        many = f" (the longest of {len(eps)} episodes)" if len(eps) > 1 else ""
-        note = (f"banded from strain {strain[first]:.1f} to {strain[last]:.1f}{many}, gas "
-                f"fraction up to {out['band_gas_fraction']:.2f}; {100 * share:.0f} % of the "
-                f"samples banded")
+        out["last_band_strain"] = float(strain[eps[-1][1]])
+        span = f"from strain {strain[first]:.1f} to {strain[last]:.1f}"
+        if len(eps) > 1:
+            span = (f"in {len(eps)} episodes from strain {strain[eps[0][0]]:.1f} to "
+                    f"{strain[eps[-1][1]]:.1f} (the longest {span})")
+        note = (f"banded {span}, gas fraction up to {out['band_gas_fraction']:.2f}; "
+                f"{100 * share:.0f} % of the samples banded")
     elif not banded.size:
         note = "no samples with homogeneity observables"
     out["homogeneous_note"] = note

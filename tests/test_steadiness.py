@@ -146,3 +146,15 @@ def test_the_states_of_a_run_are_averaged_apart():
     assert s["banded_phi"] == pytest.approx(0.62, abs=0.003)
     assert s["banded_mu"] == pytest.approx(-0.02, abs=0.003) and s["banded_mu_err"] > 0
     assert not s["homogeneous"] and s["first_band_strain"] == pytest.approx(30.0, abs=0.03)
+
+
+def test_the_warning_line_of_several_episodes_names_their_span_and_the_longest():
+    strain = np.arange(0.0, 100.0, 0.02)
+    banded = (((strain > 20.3) & (strain < 51.9)) | ((strain > 53.1) & (strain < 75.6))
+              | ((strain > 82.9) & (strain < 89.1))).astype(float)
+    v = steadiness.homogeneity(strain, {"banded": banded, "gas_fraction": 0.36 * banded})
+    assert v["banded_episodes"] == 3
+    assert v["homogeneous_note"].startswith(
+        "banded in 3 episodes from strain 20.3 to 89.1 (the longest from strain 20.3 to 51.9), "
+        "gas fraction up to 0.36")
+    assert v["last_band_strain"] == pytest.approx(89.1, abs=0.03)
