@@ -26,6 +26,8 @@ def states(strain, series: dict) -> dict:
     out = steadiness.homogeneity(strain, series)
     out.update(steadiness.stationarity({q: series[q] for q in steadiness.TESTED}))
     spacing = float(np.mean(np.diff(strain))) if strain.size > 1 else float("nan")
+    for q in steadiness.TESTED:
+        out[f"{q}_tau"] *= spacing   # samples -> strain
     calm = steadiness.homogeneous_samples(strain, series["banded"])
     for state, mask in (("homogeneous", calm), ("banded", ~calm)):
         out[f"{state}_strain"] = float(mask.sum() * spacing)
