@@ -52,8 +52,9 @@ _POINTS = _spiral(QUADRATURE)
 
 
 def profile_bins(box: Box, height: float = PROFILE_BIN) -> int:
-    """Number of profile layers of about ``height`` in a cell of ``box``."""
-    return max(1, int(round(box.ly / height)))
+    """Number of profile layers of about ``height`` in a cell of ``box`` (1 for a box that is
+    not finite: a system in trouble, which its health check stops)."""
+    return max(1, int(round(box.ly / height))) if math.isfinite(box.ly) else 1
 
 
 def grid_shape(box: Box, cell: float = GRID_CELL) -> tuple[int, int]:
@@ -145,6 +146,13 @@ def void_sizes(labels: np.ndarray, count: int) -> tuple[np.ndarray, np.ndarray]:
     return area, span
 
 
+def _undefined(bins: int) -> dict:
+    """What :func:`measure` returns for a state it cannot read (a box or positions not
+    finite): NaN profiles and scalars."""
+    nan = float("nan")
+    return {**{k: np.full(bins, nan) for k in PROFILES}, **{k: nan for k in SCALARS}}
+
+
 def measure(position, diameter, box: Box, velocity, theta, delta_z, shear_rate: float,
             bins: int, gas_threshold: float = GAS_THRESHOLD, band_span: float = BAND_SPAN) -> dict:
     """The homogeneity observables of one system at one time (see the module docstring).
@@ -154,6 +162,9 @@ def measure(position, diameter, box: Box, velocity, theta, delta_z, shear_rate: 
     """
     pos = np.asarray(position, dtype=float)
     d = np.asarray(diameter, dtype=float)
+    if not (math.isfinite(box.lx * box.ly) and box.lx > 0 and box.ly > 0
+            and np.isfinite(pos).all() and np.isfinite(velocity).all()):
+        return _undefined(bins)     # a system in trouble: its health check stops it
     mass = d * d
     layer = _index(pos[:, 1], box.ly, bins)
     pts, w = area_points(pos, d, box)

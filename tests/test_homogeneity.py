@@ -132,3 +132,13 @@ def test_a_slit_across_most_of_the_width_is_not_a_band():
     assert 0.5 < m["void_span"] < 1 and m["banded"] == 0
     wide = np.abs(pos[:, 1]) < 4.5                                      # all of it
     assert measure(pos[~wide], d[~wide], Box(LX, LY, 0.0))["banded"] == 1
+
+
+def test_a_state_that_is_not_finite_gives_nan_not_an_error():
+    pos, d = lattice()
+    bins = h.profile_bins(Box(LX, float("nan")))
+    assert bins == 1
+    m = measure(pos, d, Box(LX, float("inf")), bins=bins)
+    assert all(np.isnan(m[k]).all() for k in (*h.PROFILES, *h.SCALARS))
+    pos[3, 0] = np.nan
+    assert np.isnan(measure(pos, d, Box(LX, LY))["gas_fraction"])
