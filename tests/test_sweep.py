@@ -435,8 +435,10 @@ def test_a_sweep_directory_of_an_earlier_activegran_resumes_without_redoing(
         p.id: f"points/{p.file_name}" for p in s.points}
     earlier = old["index"][0]
     assert earlier["point_id"] == old["complete"].name[:-3]
-    assert {k: v for k, v in rows[done.id].items() if k not in ("point_id", "file")} == {
+    row = rows[done.id]   # its values kept; columns a later summary has stay empty in it
+    assert {k: row[k] for k in earlier if k not in ("point_id", "file")} == {
         k: v for k, v in earlier.items() if k not in ("point_id", "file")}
+    assert all(row[k] == "" for k in set(row) - set(earlier))
     again = sweep.run(s, d, options=opts, progress=False, log=messages.append)
     assert again.already_done == len(s.points) and not again.completed and not again.adopted
     # files say which model wrote them: a later model adopts none of them
