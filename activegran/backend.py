@@ -1,4 +1,4 @@
-"""The one place where Taichi is initialised (STYLE: ``ti.init`` in exactly one place).
+"""The one place where Taichi is initialised (``ti.init`` is called here and nowhere else).
 
 Everything that needs Taichi calls :func:`init` first; it is idempotent, so the
 CLI, the API and the test suite can all call it.  The first call fixes the

@@ -1,4 +1,4 @@
-"""The one way parameters flow in: a frozen, validated config (STYLE).
+"""The one way parameters flow in: a frozen, validated config.
 
 Sections mirror docs/model.md; every value is in the units of its section 1
 (``d = rho = P = 1`` by default).  Load with :func:`load` (TOML file and/or

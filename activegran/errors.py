@@ -1,6 +1,6 @@
 """One-line error text, shared by the command line, the config and the sweep.
 
-Every user error of activegran ends in one line (STYLE): these helpers make a
+Every user error of activegran ends in one line: these helpers make a
 message, a quoted value or an exception fit on one.  No Taichi here.
 """
 

@@ -1,6 +1,6 @@
 """A plain-numpy snapshot of one system: what io, render and analysis work on.
 
-No Taichi here (STYLE: io, render and analysis import without Taichi).
+No Taichi here: io, render and analysis import without Taichi.
 Coordinates: the cell is centred on the origin, ``x in [-Lx/2, Lx/2)``,
 ``y in [-Ly/2, Ly/2)``; the periodic image above is shifted by ``+offset`` in
 ``x`` (Lees-Edwards, docs/model.md section 4).

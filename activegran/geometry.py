@@ -1,7 +1,7 @@
 """Box geometry: minimum-image displacement and wrapping under Lees-Edwards (docs/model.md section 4).
 
 One small module that everything asks for "displacement between two points"
-and "move a point" (STYLE, after jax-md ``space.py``).  The box is passed in as
+and "move a point" (after jax-md's ``space.py``).  The box is passed in as
 ``(lx, ly, offset)`` plus, for velocities, the image velocity ``shear_rate*ly``;
 the periodic image above is displaced by ``(offset, ly)`` and moves at
 ``(shear_rate*ly, 0)``.

@@ -1,7 +1,7 @@
 """Rheology analysis of sweep summaries (docs/model.md section 7): fits, constant-volume view, report.
 
 Plain numpy/scipy/matplotlib on the sweep index (one row per ``(I, A)`` point); it
-imports without Taichi (STYLE). Analysis objects follow the freud shape: parameters
+imports without Taichi. Analysis objects follow the freud shape: parameters
 in ``__init__``, data in ``compute(...)`` which returns ``self``, results as read-only
 properties, ``plot()`` importing matplotlib lazily.
 """

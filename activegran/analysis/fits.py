@@ -15,7 +15,7 @@ Each concept lives in its own module; this one re-exports them under their old n
 :mod:`~activegran.analysis.normal_stress` (``delta_sigma``),
 :mod:`~activegran.analysis.isostaticity` (``delta_Z = 0``).
 
-Pure numpy/scipy: no Taichi here (STYLE: analysis works on plain numpy tables).
+Pure numpy/scipy: no Taichi here (analysis works on plain numpy tables).
 """
 
 from activegran.analysis.fitting import FitResult, fit_line, json_number, line_root, sign_changes

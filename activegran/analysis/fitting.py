@@ -8,7 +8,7 @@ covariance is scaled by the residual variance and ``chi2_red`` is NaN. Rows with
 non-finite value are dropped. A fit that cannot be made returns a
 :class:`FitResult` whose values are NaN and whose ``reason`` says why.
 
-Pure numpy: no Taichi here (STYLE: analysis works on plain numpy tables).
+Pure numpy: no Taichi here (analysis works on plain numpy tables).
 """
 
 from __future__ import annotations
