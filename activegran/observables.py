@@ -196,9 +196,7 @@ def steady_state(cfg, track, homogeneous_only: bool = False) -> dict:
         used = steadiness.homogeneous_samples(strains, series["banded"])
         out["strain_kept"] = float(used.sum() * spacing) if len(keep) > 1 else 0.0
     out.update(steadiness.stationarity({k: series.get(k, np.full(len(keep), np.nan))[used]
-                                        for k in steadiness.TESTED}))
-    for name in steadiness.TESTED:
-        out[f"{name}_tau"] *= spacing   # samples -> strain
+                                        for k in steadiness.TESTED}, spacing))
     for key in AVERAGED:
         r = stats.correlated_average(series[key][used] if keep else [])
         out[key], out[key + "_err"] = r["mean"], r["error"]

@@ -27,11 +27,13 @@ HOMOGENEOUS_SHARE = 0.95
 EPISODE_GAP = 1.0   # [strain] banded samples closer than this are one episode
 
 
-def stationarity(series: dict) -> dict:
-    """The stationarity verdict of the window's ``series`` ({name: values}, :data:`TESTED`).
+def stationarity(series: dict, spacing: float = 1.0) -> dict:
+    """The stationarity verdict of the window's ``series`` ({name: values}, :data:`TESTED`),
+    samples ``spacing`` apart (in strain; 1: counted in samples).
 
     Returns ``stationary`` (bool), ``stationary_p`` (the smallest drift-test p-value),
-    ``stationary_note`` ("" or why not) and per name ``NAME_tau`` [samples].
+    ``stationary_note`` ("" or why not) and per name ``NAME_tau``, the autocorrelation time
+    in units of ``spacing``.
     """
     out, notes, short, ps = {}, [], [], []
     need = stats.DRIFT_MIN_TAUS
@@ -39,7 +41,7 @@ def stationarity(series: dict) -> dict:
         v = np.asarray(series[name], dtype=float)
         v = v[np.isfinite(v)]
         tau = stats.autocorrelation_time(v)
-        out[f"{name}_tau"] = tau
+        out[f"{name}_tau"] = tau * spacing
         test = stats.drift_test(v)
         if math.isfinite(test["p"]):
             ps.append(test["p"])

@@ -24,10 +24,8 @@ def states(strain, series: dict) -> dict:
     for each quantity Q (NaN when the state has fewer than 4 samples)."""
     strain = np.asarray(strain, dtype=float)
     out = steadiness.homogeneity(strain, series)
-    out.update(steadiness.stationarity({q: series[q] for q in steadiness.TESTED}))
     spacing = float(np.mean(np.diff(strain))) if strain.size > 1 else float("nan")
-    for q in steadiness.TESTED:
-        out[f"{q}_tau"] *= spacing   # samples -> strain
+    out.update(steadiness.stationarity({q: series[q] for q in steadiness.TESTED}, spacing))
     calm = steadiness.homogeneous_samples(strain, series["banded"])
     for state, mask in (("homogeneous", calm), ("banded", ~calm)):
         out[f"{state}_strain"] = float(mask.sum() * spacing)
