@@ -40,17 +40,17 @@ def states(strain, series: dict) -> dict:
 def run_states(path) -> dict:
     """:func:`states` of a finished run file, after its transient, with its N, I, A, seed and
     the strain averaged over."""
-    from activegran import io
+    from activegran import config, io
 
-    cfg = tomllib.loads(io.read_config_text(path))
+    cfg = config.from_dict(tomllib.loads(io.read_config_text(path)))   # defaults filled in
     obs = io.read_observables(path)
     strain = obs["strain"][1]
-    start = float(cfg.get("run", {}).get("transient_strain", 5.0))
+    start = cfg.run.transient_strain
     keep = strain >= start
     series = {k: obs[k][1][keep] for k in ("banded", "gas_fraction", *QUANTITIES)}
-    row = dict(file=Path(path).name, particles=int(cfg["system"]["particles"]),
-               inertial_number=float(cfg["flow"]["inertial_number"]),
-               activity=float(cfg["flow"]["activity"]), seed=int(cfg["system"].get("seed", 1)),
+    row = dict(file=Path(path).name, particles=cfg.system.particles,
+               inertial_number=cfg.flow.inertial_number, activity=cfg.flow.activity,
+               seed=cfg.system.seed,
                strain_averaged=float(strain[keep][-1] - start) if keep.any() else 0.0)
     row.update(states(strain[keep], series))
     return row
