@@ -12,6 +12,7 @@ import os
 from .config import PRECISIONS  # engine.precision
 
 _STATE: dict = {}
+_STARTS = [0]   # Taichi starts in this process (restart() makes every field before invalid)
 
 ARCHES = ("cpu", "cuda")
 
@@ -71,6 +72,12 @@ def init(arch: str = "cpu", threads: int | None = None, debug: bool = False,
                   kernel_profiler=bool(os.environ.get("ACTIVEGRAN_PROFILE")))
     if os.environ.get("ACTIVEGRAN_CACHE_DIR"):
         kwargs["offline_cache_file_path"] = os.environ["ACTIVEGRAN_CACHE_DIR"]
+    # ACTIVEGRAN_QUICK_COMPILE=1 skips Taichi's own IR optimisation passes (LLVM still
+    # optimises): kernels compile about 3x faster and run a few per cent slower, with the
+    # same numbers (IEEE arithmetic either way).  The test suite sets it (tests/conftest.py:
+    # compilation is most of its time); runs, sweeps and benchmarks leave it off.
+    if os.environ.get("ACTIVEGRAN_QUICK_COMPILE", "0") not in ("", "0"):
+        kwargs["advanced_optimization"] = False
     if arch == "cpu":
         if threads:
             kwargs["cpu_max_num_threads"] = int(threads)
@@ -84,6 +91,7 @@ def init(arch: str = "cpu", threads: int | None = None, debug: bool = False,
         ti.init(arch=ti.cuda, **kwargs)
         if ti.lang.impl.current_cfg().arch != ti.cuda:
             raise BackendError("CUDA was asked for but Taichi found no CUDA device: use --arch cpu")
+    _STARTS[0] += 1
     _STATE.update(arch=arch, threads=threads, precision=precision, ti=ti)
     return ti
 
@@ -111,6 +119,12 @@ def cpu_threads() -> int:
     if _STATE.get("arch") != "cpu":
         return 1
     return int(_STATE["ti"].lang.impl.current_cfg().cpu_max_num_threads)
+
+
+def session() -> int:
+    """Which start of Taichi in this process runs now (0: none yet): fields and kernels of an
+    earlier one are invalid."""
+    return _STARTS[0] if _STATE else 0
 
 
 def current_arch() -> str | None:

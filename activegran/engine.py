@@ -32,6 +32,7 @@ in (:class:`EngineParameters`).  Taichi is started on first use (an Engine), not
 """
 
 import math
+import warnings
 from dataclasses import dataclass
 
 import numpy as np
@@ -43,7 +44,7 @@ from .contact import elastic_energy_half, law_from
 from .gates import SYNC_ARRIVED, SYNC_RELEASED, FormWatch, gate_tasks
 from .neighbours import FLAG_CELL_OVERFLOW, FLAG_NEIGHBOUR_OVERFLOW  # noqa: F401 (API)
 from .observables import INSTANT  # noqa: F401 (API)
-from .phases import MODE_COMPRESS, MODE_SHEAR, NQ, NRAW, Phases, Q, R, loop_chunk  # noqa: F401
+from .phases import MODE_COMPRESS, MODE_SHEAR, NQ, NRAW, Phases, Q, R, loop_chunk, time_step_in  # noqa: F401
 
 # Engine.advance: at most this many steps, and grain-steps a thread, a launch
 STEPS_PER_LAUNCH = 256
@@ -315,6 +316,28 @@ class Engine(Phases):
         own = {k: v for k, v in vars(self).items()
                if isinstance(v, Field) and k not in self.SCRATCH}
         return {**own, **self.neighbours.fields()}
+
+    def renew(self, params: EngineParameters):
+        """Back to the state of a new Engine of this shape (:func:`activegran.pool.shape`)
+        made with ``params``: every field zero, as Taichi makes them, the contact law and time
+        step of ``params`` (they live in fields), the mirrors and the watch afresh."""
+        with warnings.catch_warnings():   # Taichi warns of unrolling many fields' loops
+            warnings.filterwarnings("ignore", "You are unrolling", SyntaxWarning)
+            self._zero_state(tuple(self.fields().values()))   # one kernel, not one a field
+        self.neighbours.forget_mirrors()
+        self.params = params
+        self.set_law(params.normal_stiffness, params.tangential_stiffness, params.friction,
+                     params.damping_ratio, params.lever_arm)
+        self.dt = time_step_in(params.time_step, self.real)
+        self.time_step[None] = self.dt
+        if self.watch is not None:
+            self.watch.restart()
+
+    @ti.kernel
+    def _zero_state(self, fields: ti.template()):
+        for f in ti.static(fields):
+            for i in ti.grouped(f):
+                f[i] = ti.zero(f[i])
 
     def snapshot(self) -> dict:
         """The whole state as numpy arrays (positions ... lists, histories, partial sums):

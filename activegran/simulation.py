@@ -37,10 +37,10 @@ from pathlib import Path
 
 import numpy as np
 
-from . import backend, checkpoint, geometry, health, observables, operations, units
+from . import backend, checkpoint, geometry, health, observables, operations, pool, units
 from .checkpoint import signals_noted
 from .config import Config, check_batch, from_dict
-from .engine import MODE_COMPRESS, MODE_SHEAR, Engine, EngineParameters, load
+from .engine import MODE_COMPRESS, MODE_SHEAR, EngineParameters, load
 from .errors import Interrupted, SimulationError, one_line  # noqa: F401 (API)
 from .frame import Box, Frame
 from .observables import INSTANT
@@ -75,8 +75,9 @@ class Simulation:
             max(s["box"][1] for s in self.states),
         )
         d0 = self.derived[0]
-        self.engine = Engine(len(configs), cfg.system.particles,
-                             EngineParameters(**units.engine_settings(cfg, d0, max_box)))
+        # an Engine of this shape that an earlier Simulation left, else a new one (pool)
+        self.engine = pool.lend_to(self, len(configs), cfg.system.particles,
+                                   EngineParameters(**units.engine_settings(cfg, d0, max_box)))
         e = self.engine
         self.dt = e.dt   # d0.time_step, as a number of the engine's precision
         for b, (st, c) in enumerate(zip(self.states, configs)):

@@ -1,4 +1,5 @@
-"""Shared set-up: Taichi starts once per session; small hand-built engines for physics tests."""
+"""Shared set-up: Taichi starts once per session; small hand-built engines for physics tests;
+the slow tests run only with ``--run-slow`` (what ``.ci/run`` does)."""
 
 import os
 
@@ -6,6 +7,10 @@ import numpy as np
 import pytest
 
 os.environ.setdefault("TI_LOG_LEVEL", "warn")
+# kernels compiled without Taichi's own IR passes: ~3x faster to compile (most of a cold
+# run of the suite), the same numbers (tests/test_determinism.py checks both ways bitwise);
+# inherited by the processes the tests start
+os.environ.setdefault("ACTIVEGRAN_QUICK_COMPILE", "1")
 
 from activegran import backend  # noqa: E402
 
@@ -20,8 +25,40 @@ def tol(float64, float32):
     by the rounding of float32 numbers) in float32."""
     return float32 if PRECISION == "float32" else float64
 
-from activegran.engine import MODE_SHEAR, Engine, EngineParameters, load  # noqa: E402
+from activegran.engine import MODE_SHEAR, EngineParameters, load  # noqa: E402
 from activegran.units import standard_damping_ratio  # noqa: E402
+
+# Engines by shape (activegran.pool): Taichi compiles an engine's kernels for its own fields,
+# so every new Engine costs seconds of compilation (most of a cold-cache test run); the
+# engines make_engine lends a test go back when it ends, for the next test of that shape.
+_LENT: list = []
+
+
+@pytest.fixture(autouse=True)
+def _return_engines():
+    yield
+    from activegran import pool
+
+    while _LENT:
+        pool.give_back(_LENT.pop())
+
+
+def pooled_engine(systems, n, params):
+    """An Engine of this shape as if new (activegran.pool.lend), lent until the test ends."""
+    from activegran import pool
+
+    e = pool.lend(systems, n, params)
+    _LENT.append(e)
+    return e
+
+
+def give_back(e):
+    """Return a pooled engine before the test ends (a hypothesis test's examples, one after
+    the other, then share one engine)."""
+    from activegran import pool
+
+    _LENT[:] = [x for x in _LENT if x is not e]
+    pool.give_back(e)
 
 
 def make_engine(x, u, diameter, box, *, shear_rate=0.0, stiffness=1e4, restitution=1.0,
@@ -38,7 +75,7 @@ def make_engine(x, u, diameter, box, *, shear_rate=0.0, stiffness=1e4, restituti
     if dt is None:
         m_eff = mass.min() / 2
         dt = 0.02 * np.pi * np.sqrt(m_eff / stiffness)
-    e = Engine(systems, n, EngineParameters(
+    e = pooled_engine(systems, n, EngineParameters(
         time_step=dt, normal_stiffness=stiffness, tangential_stiffness=stiffness * stiffness_ratio,
         friction=friction, damping_ratio=damping_ratio, pressure=pressure, skin=skin,
         max_diameter=max(1.2, diameter.max()), min_diameter=min(0.8, diameter.min()),
@@ -84,3 +121,19 @@ def tiny_run_file(tmp_path_factory):
     })
     Simulation(cfg).run(outputs=[str(path)])
     return path
+
+
+def pytest_addoption(parser):
+    parser.addoption("--run-slow", action="store_true",
+                     help="also run the slow tests: end-to-end runs in processes of their own, "
+                          "statistical checks, the stored-trajectory and precision matrices "
+                          "(.ci/run runs them)")
+
+
+def pytest_collection_modifyitems(config, items):
+    if config.getoption("--run-slow"):
+        return
+    skip = pytest.mark.skip(reason="slow: python -m pytest --run-slow runs it")
+    for item in items:
+        if "slow" in item.keywords:
+            item.add_marker(skip)

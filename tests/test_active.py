@@ -162,6 +162,7 @@ def square_lattice(overlap, side=4, spacing_x=1.05):
     return e, a_y
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("total", [0, 1])
 def test_barostat_step_and_pressure_relaxation_on_a_lattice(total):
     """One step: L_y' = L_y exp(c (s - P) dt), c = 1/(K P T_b), s = sigma_yy (+ kinetic_yy,

@@ -40,6 +40,7 @@ def test_unwrapped_positions_follow_free_flight_through_the_sheared_edge():
     assert np.max(np.array(resid)[:, free]) < 1e-8
 
 
+@pytest.mark.slow
 def test_active_virial_is_the_sum_over_unwrapped_positions():
     """inst active_ab = (F/S) sum_i e_i^a r_i^b (r unwrapped), swim_ab the same with r - r(0),
     checked against numpy after wraps, crossings and offset wraps, with contacts."""

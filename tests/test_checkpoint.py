@@ -86,6 +86,7 @@ def test_signal_checkpoint_resume_is_bit_identical(reference, tmp_path, stop_at)
     assert_same_files(outs[1], ref_dir / "b.h5")
 
 
+@pytest.mark.slow
 def test_resume_after_a_crash_discards_rows_written_after_the_checkpoint(reference, tmp_path):
     """A crash between two checkpoints: the file holds more than the checkpoint; resume cuts
     it back and the result is still the uninterrupted run's."""
@@ -111,6 +112,7 @@ def test_resume_after_a_crash_discards_rows_written_after_the_checkpoint(referen
     assert_same_files(outs[1], ref_dir / "b.h5")
 
 
+@pytest.mark.slow
 def test_checkpoint_in_preparation_resumes(tmp_path):
     cfg = small(**{"preparation.duration": 1.0})
     ref = Simulation(cfg).run(outputs=[str(tmp_path / "ref.h5")])[0]

@@ -38,6 +38,7 @@ def test_head_on_restitution_equals_e(restitution):
     assert abs(u[:, 0].sum()) < tol(1e-12, 1e-6)
 
 
+@pytest.mark.slow
 def test_a_collision_far_from_the_origin_restitutes_as_at_it():
     """Positions stay float64 whatever the precision: a head-on collision 9000 d from the
     centre of a long box (where a float32 position resolves only 5e-4 d, a tenth of the

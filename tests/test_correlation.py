@@ -59,6 +59,7 @@ def test_first_zero_interpolates_and_says_when_there_is_none():
     assert np.isnan(correlation.first_zero(r, -np.ones(20)))
 
 
+@pytest.mark.slow
 def test_run_file_and_report(tiny_run_file, tmp_path):
     """A run file's frames give a curve that starts positive (neighbours move together) with
     the final state counted once; the report of a sweep index naming it writes the figure,

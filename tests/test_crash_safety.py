@@ -62,6 +62,7 @@ def info(path, capsys) -> str:
     return capsys.readouterr().out.strip()
 
 
+@pytest.mark.slow
 def test_sigkill_at_random_moments_then_resume_is_bit_identical(reference, tmp_path, capsys):
     rng = random.Random(int(os.environ.get("ACTIVEGRAN_TEST_SEED", "0")) or None)
     out = tmp_path / "run.h5"
@@ -90,6 +91,7 @@ def test_sigkill_at_random_moments_then_resume_is_bit_identical(reference, tmp_p
     assert_same_files(out, reference)
 
 
+@pytest.mark.slow
 def test_sigterm_checkpoints_and_says_how_to_resume(reference, tmp_path, capsys):
     out = tmp_path / "run.h5"
     ckpt = tmp_path / "run.h5.ckpt"

@@ -58,14 +58,15 @@ CASES = ((1, ("systems",), 0), (2, ("systems", "grains", "step", "watch"), 0),
          (2, ("grains",), 20000))
 
 
-def trajectories(tmp_path, precision="float64", cases=CASES) -> dict:
+def trajectories(tmp_path, precision="float64", cases=CASES, quick="1") -> dict:
     """{(threads, mode, stagger): arrays} of the script's batch after preparation and shear,
-    in the given engine.precision."""
+    in the given engine.precision, compiled quick or as runs compile (ACTIVEGRAN_QUICK_COMPILE
+    "1" or "0")."""
     out = {}
     for threads, modes, stagger in cases:
         stem = tmp_path / f"t{threads}s{stagger}"
         env = dict(os.environ, ACTIVEGRAN_THREADS=str(threads), ACTIVEGRAN_STAGGER=str(stagger),
-                   ACTIVEGRAN_TEST_PRECISION=precision)
+                   ACTIVEGRAN_TEST_PRECISION=precision, ACTIVEGRAN_QUICK_COMPILE=quick)
         subprocess.run([sys.executable, "-c", SCRIPT, str(stem), *modes], check=True, env=env,
                        capture_output=True, timeout=600)
         for mode in modes:
@@ -73,19 +74,32 @@ def trajectories(tmp_path, precision="float64", cases=CASES) -> dict:
     return out
 
 
+def test_one_thread_reproduces_the_stored_reference(tmp_path):
+    """The stored reference of the test below, from one thread stepping whole systems: the
+    part of it the fast tests run (a refactoring that changes a bit fails here first), with the
+    kernels compiled as the test suite compiles them (ACTIVEGRAN_QUICK_COMPILE)."""
+    arrays = trajectories(tmp_path, cases=CASES[:1])[1, "systems", 0]
+    ref = np.load(REFERENCE)
+    for key in KEYS:
+        np.testing.assert_array_equal(ref[key], arrays[key], err_msg=key)
+
+
+@pytest.mark.slow
 def test_one_and_two_threads_and_both_parallel_modes_agree_bitwise(tmp_path):
     """... and agree bitwise with the stored reference: a change of the code that is meant to
     keep the physics (a refactoring, a faster kernel) keeps every bit of a batch of three
     active systems (abrupt and ramped onset, both barostat stresses, both locostat readings)
-    through a preparation and ~6000 sheared steps.  A change of the physics rewrites it:
+    through a preparation and ~6000 sheared steps, compiled as runs compile them (the fast
+    test above compiles them quick: the same bits).  A change of the physics rewrites it:
     ``python tests/test_determinism.py`` (and says so in its commit)."""
-    out = trajectories(tmp_path)
+    out = trajectories(tmp_path, quick="0")
     ref = np.load(REFERENCE)
     for case, arrays in out.items():
         for key in KEYS:
             np.testing.assert_array_equal(ref[key], arrays[key], err_msg=f"{key} {case}")
 
 
+@pytest.mark.slow
 def test_float32_threads_and_parallel_modes_agree_bitwise(tmp_path):
     """engine.precision = float32: the same bits for one and two threads and both parallel
     modes (against each other: float32 has no stored reference), and not those of float64."""
@@ -103,7 +117,7 @@ if __name__ == "__main__":   # rewrite the reference (the physics changed on pur
     import tempfile
 
     with tempfile.TemporaryDirectory() as tmp:
-        arrays = trajectories(Path(tmp))[1, "systems", 0]
+        arrays = trajectories(Path(tmp), quick="0")[1, "systems", 0]
         REFERENCE.parent.mkdir(exist_ok=True)
         np.savez_compressed(REFERENCE, **{k: arrays[k] for k in KEYS})
     print(f"wrote {REFERENCE}")

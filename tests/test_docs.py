@@ -114,8 +114,9 @@ def test_ci_runs_the_readme_test_command_with_the_slurm_test_on():
     readme = (ROOT / "README.md").read_text()
     ci = (ROOT / ".ci" / "run").read_text()
     command = "python3 -m venv .venv && . .venv/bin/activate && pip install -e '.[test]' && python -m pytest"
-    assert f"    {command}\n" in readme
-    assert command in ci.splitlines()
+    assert f"    {command}\n" in readme                      # the fast tests
+    assert f"    {command} --run-slow\n" in readme           # all of them: what CI runs
+    assert f"{command} --run-slow" in ci.splitlines()
     from tests.test_slurm import ENV
 
     assert f"{ENV}=1" in readme and f"export {ENV}=1" in ci

@@ -95,6 +95,7 @@ def test_disk_nearly_full_stops_writing_and_keeps_the_file_readable(tmp_path, mo
         io.RunWriter(tmp_path / "new.h5", "x = 1", 1, np.ones(8), np.ones(8))
 
 
+@pytest.mark.slow
 def test_one_system_that_blows_up_is_stopped_alone(tmp_path):
     base = {"system.particles": 40, "preparation.duration": 0.5, "flow.inertial_number": 0.1,
             "run.strain": 0.2, "run.transient_strain": 0.05, "run.observable_interval": 0.01}
@@ -133,6 +134,7 @@ def tiny_disk(tmp_path):
     subprocess.run(["umount", "-l", str(mnt)], capture_output=True)
 
 
+@pytest.mark.slow
 def test_sweep_on_a_full_disk_reports_points_keeps_finished_and_rerun_finishes(
         tiny_disk, tmp_path, monkeypatch):
     monkeypatch.setenv("ACTIVEGRAN_DISK_RESERVE_MB", "1")

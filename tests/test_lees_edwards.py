@@ -26,6 +26,7 @@ def test_crossing_the_top_shifts_position_and_velocity():
     assert u[0] == 0.2 - rate * ly
 
 
+@pytest.mark.slow
 def test_dilute_gas_keeps_affine_profile():
     """Free grains drifting through the sheared edge over and over: the non-affine velocity
     u_x - gamma_dot y, read with the wrapped y, is what the unwrapped motion gives
@@ -56,6 +57,7 @@ def test_dilute_gas_keeps_affine_profile():
     assert float(e.offset[0]) != 0.0
 
 
+@pytest.mark.slow
 def test_pair_across_sheared_edge_moves_as_in_the_bulk():
     """A pair touching through the image behaves as the same pair in the bulk while the
     image offset passes L_x/2 between neighbour builds (the stored pair images assume a

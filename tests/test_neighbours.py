@@ -6,7 +6,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from activegran import geometry
-from tests.conftest import make_engine
+from tests.conftest import give_back, make_engine
 
 N = 48
 SKIN = 0.3
@@ -42,6 +42,13 @@ def test_grid_equals_brute_force(lx, ly, frac, seed):
     d = rng.uniform(0.8, 1.2, N)
     offset = frac * lx
     e = make_engine(x, np.zeros((N, 2)), d, (lx, ly), offset=offset, skin=SKIN, capacity=48)
+    try:
+        check_lists(e, x, d, lx, ly, offset)
+    finally:
+        give_back(e)
+
+
+def check_lists(e, x, d, lx, ly, offset):
     expected = brute_force(x, d, lx, ly, offset)
     got = listed(e)
     assert got == expected
@@ -110,7 +117,8 @@ def sheared_engine(n=60, seed=5, skin=SKIN, capacity=48):
     return e
 
 
-@pytest.mark.parametrize("n, skin, capacity", [(60, SKIN, 48), (400, 6.0, 256)])
+@pytest.mark.parametrize("n, skin, capacity", [(60, SKIN, 48),
+                                              pytest.param(400, 6.0, 256, marks=pytest.mark.slow)])
 def test_mirror_slots_find_each_pair_in_the_partners_row(n, skin, capacity):
     """Each pair is evaluated once, by its lower grain (engine.parallel = systems): its row's
     first slot above the grain and, for each of those, the slot of the pair in the partner's

@@ -17,6 +17,7 @@ ROOT = Path(__file__).resolve().parents[1]
 FLOAT32_FILES = ("tests/test_contact.py", "tests/test_conservation.py", "tests/test_checkpoint.py")
 
 
+@pytest.mark.slow
 @pytest.mark.skipif(PRECISION == "float32", reason="this session is the float32 one")
 def test_float32_passes_the_two_body_conservation_and_checkpoint_tests():
     env = dict(os.environ, ACTIVEGRAN_TEST_PRECISION="float32")

@@ -40,6 +40,7 @@ def test_a_transient_that_is_given_or_a_long_strain_is_left_alone(tmp_path):
         load_run(None, ["run.strain=-1"])
 
 
+@pytest.mark.slow
 def test_activegran_run_with_a_short_strain_finishes_and_says_so(tmp_path, capsys):
     out = tmp_path / "short.h5"
     argv = ["run", "-N", "40", "--strain", "0.4", "-q", "--checkpoint-every", "-1",

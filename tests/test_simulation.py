@@ -19,6 +19,7 @@ def small(**over):
     return config.load(overrides=d)
 
 
+@pytest.mark.slow
 def test_barostat_holds_pressure_and_is_stable():
     """sigma_yy -> P within 2 % (time average) at I = 0.01 and 0.3; at A = 1 the contact
     stress held at P, or with barostat.stress = total the contact + kinetic stress (then the
@@ -42,6 +43,7 @@ def test_barostat_holds_pressure_and_is_stable():
     assert total["kinetic_yy"] > 0.02 and total["sigma_yy"] < contact["sigma_yy"] - 0.015
 
 
+@pytest.mark.slow
 def test_batch_equals_single_runs_and_does_not_leak():
     a = small(**{"run.strain": 0.3, "run.transient_strain": 0.1, "preparation.duration": 2.0})
     b = a.replace(flow__inertial_number=0.05, flow__activity=0.5, system__seed=7)
@@ -145,6 +147,7 @@ def test_cli_sweep_dry_run_lists_points(tmp_path, capsys):
     assert "28 points (0 done)" in out
 
 
+@pytest.mark.slow
 def test_cli_bench_prints_json_lines(capsys):
     assert main(["bench", "--sizes", "40", "--batches", "2", "--batch-n", "40", "--steps", "10",
                  "--threads", "0", "--workers", "2"]) == 0   # threads 0: no restart of Taichi here
@@ -178,3 +181,34 @@ def test_activity_switched_on_mid_run_pushes_along_the_present_axes():
     th = e.theta.to_numpy()[0]
     np.testing.assert_allclose(e.axis.to_numpy()[0], np.stack([np.cos(th), np.sin(th)], 1),
                                rtol=0, atol=1e-12)
+
+
+def test_a_reused_engine_gives_the_bits_of_a_new_one():
+    """activegran.pool: a Simulation of the shape of one that is gone gets that one's Engine,
+    renewed (every field as a new Engine has it, the contact law and time step its own), and
+    runs bit for bit as on a new Engine, after the engine ran another system of that shape
+    (another activity, friction and time step)."""
+    import gc
+
+    from activegran import pool
+
+    cfg = small(**{"flow.activity": 0.5, "run.strain": 0.2, "run.transient_strain": 0.05,
+                   "preparation.duration": 2.0})
+    other = cfg.replace(flow__activity=1.0, contact__friction=0.1, run__time_step_fraction=0.03)
+    first = Simulation(other)
+    first.run()
+    used = first.engine
+    del first
+    gc.collect()
+    again = Simulation(cfg)
+    fresh = Simulation(cfg)                         # the other is lent: a new Engine
+    assert again.engine is used and fresh.engine is not used   # the pool lent it again ...
+    new, renewed = fresh.engine.snapshot(), used.snapshot()    # ... renewed: as a new one
+    for key, value in new.items():
+        np.testing.assert_array_equal(value, renewed[key], err_msg=key)
+    a, b = again.run(), fresh.run()
+    assert a[0]["mu"] == b[0]["mu"] and a[0]["phi"] == b[0]["phi"]
+    for name in ("x", "u", "omega", "theta"):
+        np.testing.assert_array_equal(getattr(again.engine, name).to_numpy(),
+                                      getattr(fresh.engine, name).to_numpy(), err_msg=name)
+    assert pool.shape(1, 64, used.params) != pool.shape(2, 64, used.params)

@@ -214,6 +214,7 @@ def test_local_sweep_completes_then_rerun_does_nothing(finished):
     assert {p.name: p.stat().st_mtime_ns for p in (d / "points").iterdir()} == stats
 
 
+@pytest.mark.slow
 def test_killed_sweep_resumes_and_runs_each_point_once(finished, tmp_path):
     d = tmp_path / "killed"
     cmd = [sys.executable, "-m", "activegran.sweep", str(finished["path"]), str(d),
@@ -390,6 +391,7 @@ def earlier_sweep_directory(target: Path) -> dict:
                 complete_bytes=files["complete"].read_bytes(), index=read_index(target))
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("later", [False, True], ids=["same-keys", "key-added-later"])
 def test_a_sweep_directory_of_an_earlier_activegran_resumes_without_redoing(
         tmp_path, monkeypatch, later):

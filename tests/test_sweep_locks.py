@@ -96,6 +96,7 @@ def _end(procs: dict[int, tuple[str, str]]):
 
 
 # --------------------------------------------------------------------------- parent death
+@pytest.mark.slow
 @pytest.mark.skipif(not LINUX_PROC, reason="finds the worker processes in /proc (Linux)")
 def test_killed_sweep_takes_its_workers_and_the_rerun_finishes_each_point_once(tmp_path):
     path = write_sweep(tmp_path, LONG)
