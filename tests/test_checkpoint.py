@@ -62,7 +62,7 @@ def _signal_at(step_wanted, signum=signal.SIGTERM):
     return cb
 
 
-@pytest.mark.parametrize("stop_at", [0.3, 0.7])
+@pytest.mark.parametrize("stop_at", [0.3, pytest.param(0.7, marks=pytest.mark.slow)])
 def test_signal_checkpoint_resume_is_bit_identical(reference, tmp_path, stop_at):
     ref_dir, ref_summaries = reference
     outs = [str(tmp_path / "a.h5"), str(tmp_path / "b.h5")]
