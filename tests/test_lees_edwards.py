@@ -57,7 +57,6 @@ def test_dilute_gas_keeps_affine_profile():
     assert float(e.offset[0]) != 0.0
 
 
-@pytest.mark.slow
 def test_pair_across_sheared_edge_moves_as_in_the_bulk():
     """A pair touching through the image behaves as the same pair in the bulk while the
     image offset passes L_x/2 between neighbour builds (the stored pair images assume a

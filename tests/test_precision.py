@@ -21,8 +21,8 @@ FLOAT32_FILES = ("tests/test_contact.py", "tests/test_conservation.py", "tests/t
 @pytest.mark.skipif(PRECISION == "float32", reason="this session is the float32 one")
 def test_float32_passes_the_two_body_conservation_and_checkpoint_tests():
     env = dict(os.environ, ACTIVEGRAN_TEST_PRECISION="float32")
-    run = subprocess.run([sys.executable, "-m", "pytest", "-q", "--run-slow", *FLOAT32_FILES], cwd=ROOT, env=env, capture_output=True, text=True,
-                         timeout=1200)
+    run = subprocess.run([sys.executable, "-m", "pytest", "-q", "--run-slow", *FLOAT32_FILES],
+                         cwd=ROOT, env=env, capture_output=True, text=True, timeout=1200)
     assert run.returncode == 0, run.stdout[-4000:] + run.stderr[-2000:]
     assert " passed" in run.stdout and "skipped" not in run.stdout, run.stdout[-2000:]
 
