@@ -448,3 +448,42 @@ def test_a_sweep_directory_of_an_earlier_activegran_resumes_without_redoing(
     names = sorted(f.name for f in (d / "points").iterdir())
     assert sweep.runner._adopt(d / "points", sweep.from_dict(data).points) == ({}, [])
     assert sorted(f.name for f in (d / "points").iterdir()) == names
+
+
+def test_a_checkpointed_group_continues_whole_when_the_sweep_plans_otherwise(
+        finished, tmp_path, monkeypatch):
+    """A group killed after its checkpoint, then the sweep resumed with another batch (which
+    plans its points one a group): the group continues from its checkpoint, whole, in its
+    partial files (not started again one point a group, its work removed), and gives the
+    numbers of the uninterrupted sweep."""
+    from activegran.errors import Interrupted
+    from activegran.simulation import Simulation
+
+    s = finished["sweep"]
+    pair = [p for p in s.points if p.config.flow.inertial_number == 0.2]
+    d = tmp_path / "replanned"
+    points = d / "points"
+    points.mkdir(parents=True)
+    parts = [points / f"{p.file_name}.part" for p in pair]
+    ckpt = sweep.group_checkpoint(points, [p.id for p in pair])
+
+    def stop(sim, step):   # as SIGTERM does, after a third of the shear
+        if step > 0.3 * sim._make_tracks(None)[0].total_steps:
+            sim.save_checkpoint(ckpt)
+            raise Interrupted("stopped")
+
+    sim = Simulation([p.config for p in pair])
+    with pytest.raises(Interrupted):
+        sim.run(outputs=[str(f) for f in parts], checkpoint=ckpt, checkpoint_every=1e9,
+                callback=stop)
+    del sim
+    inodes = [f.stat().st_ino for f in parts]
+    monkeypatch.setattr(sweep.runner, "_make_executor", lambda *a: _InProcessExecutor())
+    opts = sweep.resolve_options(s.options, workers=1, batch=1)
+    messages = []
+    report = sweep.run(s, d, options=opts, progress=False, log=messages.append)
+    assert report.ok and not report.failed and len(report.completed) == 4, messages
+    assert any("4 point(s) to run in 3 group(s)" in m for m in messages), messages
+    assert [(points / p.file_name).stat().st_ino for p in pair] == inodes   # continued
+    assert leftovers(d) == []
+    assert rows_by_id(d) == rows_by_id(finished["dir"])

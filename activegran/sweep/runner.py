@@ -301,6 +301,25 @@ def _adopt(points_dir: Path, points, busy=(), held=None) -> tuple[dict[str, str]
     return renamed, groups
 
 
+def _checkpointed(points_dir: Path, todo: set[str], held=None) -> list[list[str]]:
+    """The point ids of each group checkpoint under its own name, of points still to do,
+    with all their partial files, that no live process holds: groups to resume."""
+    from .. import config as cfgmod
+    from ..checkpoint import stored_configs
+
+    held_ckpts = {lock.with_suffix(".ckpt").name for lock in (held or {})}
+    groups = []
+    for ckpt in sorted(points_dir.glob("group-*.ckpt")):
+        if ckpt.name in held_ckpts:
+            continue
+        ids = [stored_point_id(text, cfgmod.MODEL_VERSION) for text in stored_configs(ckpt) or ()]
+        if (ids and None not in ids and len(set(ids)) == len(ids) and set(ids) <= todo
+                and group_checkpoint(points_dir, ids) == ckpt
+                and all((points_dir / f"{pid}.h5.part").exists() for pid in ids)):
+            groups.append(ids)
+    return groups
+
+
 def _make_executor(opts: SweepOptions, directory: Path, workers: int):
     if opts.executor == "slurm":
         return SlurmExecutor(directory / "slurm", opts.slurm, job_name=f"ag-{directory.name}")
@@ -318,9 +337,14 @@ def _run_points(todo, points_dir, opts, rows, report, index, progress, out: _Out
         workers = opts.workers or cores
         threads = opts.threads or max(1, cores // workers)
     by_id = {p.id: p for p in todo}
-    # the groups of checkpoints adopted from earlier names continue as they were
-    kept = [[by_id[pid] for pid in ids] for ids in resumable if set(ids) <= set(by_id)]
-    taken = {p.id for g in kept for p in g}
+    # checkpointed groups continue as they were: those adopted from earlier names, and those
+    # an earlier run of the sweep left, whatever batch and workers plan now (planned anew, a
+    # group split or joined would start again and its partial work be removed)
+    kept, taken = [], set()
+    for ids in [*resumable, *_checkpointed(points_dir, set(by_id), held)]:
+        if set(ids) <= set(by_id) and not set(ids) & taken:
+            kept.append([by_id[pid] for pid in ids])
+            taken |= set(ids)
     groups = kept + plan_groups([p for p in todo if p.id not in taken], opts.batch, workers,
                                 opts.order)
     foreign = _clear_stale(points_dir, groups, held, {*rows, *(p.id for p in todo)})
