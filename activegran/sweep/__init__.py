@@ -68,8 +68,9 @@ every index column finite.  Anything else found under that name (truncated,
 garbage, killed mid-write) is reported by name, moved aside to
 ``<id>.h5.corrupt-<n>`` and redone; a run that fails is kept as
 ``<id>.h5.failed-<n>``.  Re-running the command resumes: finished points are
-never redone.  A killed sweep's partial files and group checkpoints are resumed or,
-for its own points planned in other groups, removed; those of points that are not
+never redone.  A killed sweep's group checkpoints (with their partial files) are
+resumed, each group whole, whatever ``batch`` and ``workers`` plan for the other points;
+its partial files without a checkpoint are removed; those of points that are not
 the sweep's (another sweep file's, or an activegran version's with other keys
 that could not be adopted) are kept and named in a note.
 
