@@ -40,6 +40,7 @@ class SystemSection:
     body: str = _p("disk", choices=("disk", "sphere"),
                    doc="mass and inertia of a disk, or of a sphere moving in the plane")
     seed: int = _p(1, lo=0, hi=2**63 - 1, doc="seed of the initial state")
+    aspect: float = _p(1.0, lo=0.05, hi=20.0, doc="L_x / L_y of the initial cell (1: square)")
 
 
 @dataclass(frozen=True)

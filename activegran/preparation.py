@@ -1,8 +1,9 @@
 """Initial state: polydisperse disks placed at random without overlap (docs/model.md 2, 4b).
 
-Plain numpy.  Placement is random sequential addition in a square periodic cell
-at ``preparation.area_fraction``; above ``RSA_LIMIT`` grains (where a Python loop
-gets slow) the disks sit on a randomly jittered square lattice with randomly
+Plain numpy.  Placement is random sequential addition in a periodic cell of sides
+``L_x / L_y = system.aspect`` (square by default) at ``preparation.area_fraction``;
+above ``RSA_LIMIT`` grains (where a Python loop gets slow) the disks sit on a
+randomly jittered lattice with randomly
 assigned diameters instead, which the isotropic compression then disorders.
 
 Grains are then numbered in space order: in horizontal bands of height
@@ -82,9 +83,10 @@ def _lattice(rng, diam, lx, ly):
     return sites + rng.uniform(-room, room, size=(n, 2))
 
 
-def space_order(pos, side, band):
-    """Indices that number grains band by band in y (height ``band``), by x within a band."""
-    rows = np.floor((pos[:, 1] / side + 0.5) * max(1, int(side / band))).astype(np.int64)
+def space_order(pos, ly, band):
+    """Indices that number grains band by band in y (height ``band`` in a cell of height
+    ``ly``), by x within a band."""
+    rows = np.floor((pos[:, 1] / ly + 0.5) * max(1, int(ly / band))).astype(np.int64)
     return np.lexsort((pos[:, 0], rows))
 
 
@@ -95,11 +97,13 @@ def initial_state(cfg, seed: int | None = None) -> dict:
     diam = draw_diameters(rng, s.particles, s.diameter_min, s.diameter_max)
     area = float(np.sum(np.pi * diam**2 / 4))
     side = math.sqrt(area / cfg.preparation.area_fraction)
+    stretch = math.sqrt(s.aspect)   # L_x / L_y = aspect at the same area (1: square)
+    lx, ly = side * stretch, side / stretch
     if s.particles <= RSA_LIMIT:
-        pos = _rsa(rng, diam, side, side)
+        pos = _rsa(rng, diam, lx, ly)
     else:
-        pos = _lattice(rng, diam, side, side)
-    order = space_order(pos, side, BAND * s.diameter_max)
+        pos = _lattice(rng, diam, lx, ly)
+    order = space_order(pos, ly, BAND * s.diameter_max)
     pos, diam = pos[order], diam[order]
     theta = rng.uniform(0.0, 2 * np.pi, size=s.particles)  # docs/model.md 2: uniform orientations
     mass, inertia = grain_mass_inertia(diam, s.density, s.body)   # docs/model.md 2
@@ -111,5 +115,5 @@ def initial_state(cfg, seed: int | None = None) -> dict:
         diameter=diam,
         mass=mass,
         inertia=inertia,
-        box=(side, side),
+        box=(lx, ly),
     )

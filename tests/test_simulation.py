@@ -212,3 +212,27 @@ def test_a_reused_engine_gives_the_bits_of_a_new_one():
         np.testing.assert_array_equal(getattr(again.engine, name).to_numpy(),
                                       getattr(fresh.engine, name).to_numpy(), err_msg=name)
     assert pool.shape(1, 64, used.params) != pool.shape(2, 64, used.params)
+
+
+def test_system_aspect_sets_the_cell_and_the_compression_keeps_it():
+    """system.aspect = L_x / L_y of the initial cell at the same area (1: the square of
+    before, bit for bit); the isotropic compression keeps it; two aspects in one batch."""
+    from activegran.preparation import initial_state
+
+    square = initial_state(small())
+    for aspect in (0.5, 2.0):
+        st = initial_state(small(**{"system.aspect": aspect}))
+        lx, ly = st["box"]
+        assert lx / ly == pytest.approx(aspect, rel=1e-12)
+        assert lx * ly == pytest.approx(square["box"][0] * square["box"][1], rel=1e-12)
+        assert np.all(np.abs(st["x"][:, 0]) <= lx / 2) and np.all(np.abs(st["x"][:, 1]) <= ly / 2)
+    assert square["box"][0] == square["box"][1]
+    cfgs = [small(**{"system.aspect": a, "preparation.duration": 4.0, "run.strain": 0.1,
+                     "run.transient_strain": 0.02}) for a in (0.5, 2.0)]
+    sim = Simulation(cfgs)
+    prepared = sim.prepare()
+    lx, ly = sim.engine.lx.to_numpy(), sim.engine.ly.to_numpy()
+    np.testing.assert_allclose(lx / ly, [0.5, 2.0], rtol=1e-9)
+    assert np.all(prepared["area_fraction"] > 0.6)
+    out = sim.run()
+    assert all(np.isfinite(s["mu"]) and s["phi"] > 0.5 for s in out)
