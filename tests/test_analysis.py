@@ -170,26 +170,50 @@ def test_rheology_fits_per_activity():
 
 
 def test_rigidity_transition_recovers_a_t_with_honest_error():
+    """The hinge's root over replicas of a noisy mu_c(A): unbiased, and its bootstrap error
+    the size of the replicas' scatter; the line through the falling part agrees."""
     rng = np.random.default_rng(4)
     a = np.linspace(0, 1, 21)
     sigma = np.full(a.size, 0.005)
     results = []
-    for _ in range(REPLICAS):
+    for _ in range(30):
         mu_c = np.clip(mu_c_true(a) + rng.normal(0, sigma), 0, None)
-        rig = RigidityTransition().compute(a, mu_c, sigma)
-        assert rig.fit.ok
-        # only falling-part points: above the plateau activities, up to A_t
-        assert np.all((rig.activity[rig.used] > 0.2) & (rig.activity[rig.used] <= A_T))
-        results.append((rig.a_t, rig.a_t_err))
-    est, err = np.array(results).T
-    assert 0.9 <= coverage(est, err, A_T) <= 0.99
+        rig = RigidityTransition(bootstrap=60).compute(a, mu_c, sigma)
+        assert rig.fit.ok and rig.line.ok
+        # on the fall: above the plateau's end (0.2), below A_t
+        assert np.all((rig.activity[rig.used] > 0.15) & (rig.activity[rig.used] <= A_T))
+        results.append((rig.a_t, rig.a_t_err, rig.line.params["root"]))
+    est, err, line = np.array(results).T
+    assert abs(est.mean() - A_T) < 3 * est.std() / np.sqrt(est.size)
+    assert 0.6 < np.median(err) / est.std() < 1.6
+    assert coverage(est, err, A_T) >= 0.8
     assert np.median(err) < 0.01
+    np.testing.assert_allclose(line, est, atol=0.01)
 
 
-def test_rigidity_transition_without_a_falling_part_says_why():
+def test_rigidity_transition_with_one_point_on_the_fall():
+    """The campaign's mu_c(A) at N = 1000 (one point between the plateau and the zeros): the
+    line through the falling part cannot be made, the hinge can, and its root lies between
+    the last point above zero and the first at zero, with an error under that interval."""
+    a = np.array([0.0, 0.2, 0.4, 0.5, 0.6, 0.7, 0.8, 1.0])
+    mu_c = np.array([0.2583, 0.2044, 0.0645, 0.0101, 0.0, 0.0, 0.0, 0.0])
+    err = np.array([0.0025, 0.0118, 0.0191, 0.0116, 0.0095, 0.0023, 0.0024, 0.0020])
+    rig = RigidityTransition().compute(a, mu_c, err)
+    assert not rig.line.ok and "1 point(s) on its falling part" in rig.line.reason
+    assert rig.fit.ok and 0.45 < rig.a_t < 0.6 and 0 < rig.a_t_err < 0.05
+    assert list(rig.activity[rig.used]) == [0.2, 0.4, 0.5]
+    assert rig.fit.params["plateau"] == pytest.approx(0.258, abs=0.005)
+    # the same points shifted by 0.1 in A: the root moves with them
+    moved = RigidityTransition().compute(a + 0.1, mu_c, err)
+    assert moved.a_t == pytest.approx(rig.a_t + 0.1, abs=0.002)
+
+
+def test_rigidity_transition_without_a_zero_says_why():
     a = np.linspace(0, 0.2, 5)
     rig = RigidityTransition().compute(a, np.full(5, 0.28), np.full(5, 0.01))
-    assert not rig.fit.ok and np.isnan(rig.a_t) and "falling part" in rig.reason
+    assert not rig.fit.ok and np.isnan(rig.a_t) and "not reached zero" in rig.reason
+    falling = RigidityTransition().compute(a, 0.28 - a, np.full(5, 0.01))   # still falling
+    assert not falling.fit.ok and "extrapolation" in falling.reason
     assert not RigidityTransition().compute([0.0], [0.3]).fit.ok
 
 

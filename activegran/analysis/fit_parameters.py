@@ -75,8 +75,10 @@ def _parameters(table, rheo, rig, newt, qs, nsd, iso, cv, lim, nsd_ck) -> dict:
             "activities_used": [float(x) for x in rig.activity[rig.used]],
             "selection": {"plateau_points": rig.plateau_points,
                           "plateau_drop": rig.plateau_drop,
-                          "zero_tolerance": rig.zero_tolerance},
+                          "zero_tolerance": rig.zero_tolerance,
+                          "min_points": rig.min_points, "bootstrap": rig.bootstrap},
             "fit": rig.fit.as_dict(),
+            "line_through_falling_part": rig.line.as_dict(),
         },
         "newtonian": {"reason": newt.reason, "i_max": newt.i_max,
                       "i_max_over_i0": newt.i_max_over_i0,
@@ -205,9 +207,14 @@ def _markdown(p: dict, figures, extra=()) -> str:
     lines += ["## Transition estimates", "", "| quantity | value | note |", "|---|---|---|"]
     for label, est in globals_:
         lines.append(f"| {label} | {_md(est)} | {est.get('reason') or ''} |")
-    used = p["rigidity_transition"]["activities_used"]
-    lines += ["", (f"A_t from the falling part of mu_c(A) at A = {used} "
-                   f"(selection {p['rigidity_transition']['selection']})."), ""]
+    rt = p["rigidity_transition"]
+    line = rt["line_through_falling_part"]
+    cross = (f"{_md(line['root'])}" if line["reason"] is None else f"not made: {line['reason']}")
+    lines += ["", (f"A_t is the root of a hinge fitted to mu_c(A) (a plateau, a straight fall, "
+                   f"zero above; error: half the central 68 % of {rt['selection']['bootstrap']} "
+                   f"bootstrap resamples of the activities); on the fall: A = "
+                   f"{rt['activities_used']}. The line through the falling part "
+                   f"(selection {rt['selection']}), as a cross-check: {cross}."), ""]
     lines += ["## Orientation at the smallest I of each activity", "",
               "Axis of e_i vs x (second harmonic, degrees mod 180) and angle from e_i to the "
               "non-affine velocity v_i (first harmonic, degrees), block errors; amplitude / "

@@ -212,7 +212,8 @@ def make_report(index, out_dir, *, rheology: RheologyFits | None = None,
         "Packing fraction phi(I) per activity with fits phi_c - b I; hollow: left out.",
         lambda f: with_left_out(f, "phi"))
     add("mu_c_of_a.png", (6, 4.5),
-        "Quasi-static friction mu_c(A) and its linear extrapolation to zero, A_t.",
+        "Quasi-static friction mu_c(A) and the hinge fitted to it (a plateau, a straight "
+        "fall, zero above): its root is A_t.",
         lambda f: rig.plot(f.add_subplot()))
     add("mu_parameters_of_a.png", (13, 4),
         "mu(I) fit parameters Delta_mu, I_0 and a = Delta_mu / I_0 against A; "
