@@ -28,10 +28,26 @@ from pathlib import Path
 import numpy as np
 
 from . import __version__, steadiness
-from .io import RunFileError, _h5py
+from .io import RunFileError, _h5py, as_str
 
-CHECKPOINT_SCHEMA = 1
+CHECKPOINT_SCHEMA = 1   # the format written; every format up to it is read
 KIND = "activegran checkpoint"
+
+# The engine's fields a checkpoint holds (``Engine.fields()``: tests/test_checkpoint.py checks
+# the two agree), each with the format that first held it and, for a field added after format 1,
+# the value that resumes a run from an older checkpoint without it (None: it cannot be resumed
+# without, and the error says so).  A field added later goes in with CHECKPOINT_SCHEMA + 1 and
+# its default, and CHECKPOINT_SCHEMA is raised to that.
+ENGINE_FIELDS: dict[str, tuple[int, float | None]] = {name: (1, None) for name in (
+    "acc", "acc_steps", "area_grains", "axis", "baro_coef", "baro_total", "build_lx", "build_ly",
+    "build_strain", "cell_n", "cell_p", "contacts", "delta_z", "diameter", "disp", "drift",
+    "flags", "force", "force_now", "force_target", "hist_v", "hist_x", "image", "inertia", "inst",
+    "law_constants", "loco_time", "loco_v", "loco_x", "lx", "ly", "mass", "max_disp2",
+    "max_overlap", "mode", "nb", "nb_k", "nb_k_new", "nb_m", "nb_m_new", "nb_n", "nb_new", "ncx",
+    "ncy", "need_rebuild", "obs_partial", "offset", "offset_wraps", "omega", "omegah", "partial",
+    "partial_overlap", "ramp_strain", "rebuilds", "running", "scale", "shear_rate", "sliding",
+    "steps", "strain", "theta", "time", "time_step", "torque", "total_mass", "u", "uh", "up",
+    "x", "x_start", "xi", "xi_new")}
 
 
 def default_path(run_file) -> Path:
@@ -53,6 +69,8 @@ def write(path, state: dict):
             f.attrs["host"] = json.dumps(state["host"])
             f.attrs["configs"] = json.dumps(state["configs"])
             f.attrs["outputs"] = json.dumps(state["outputs"])
+            f.attrs["engine_fields"] = json.dumps(   # the schema of /engine, explicit
+                {k: [list(np.shape(v)), np.asarray(v).dtype.str] for k, v in state["engine"].items()})
             g = f.create_group("engine")
             for k, v in state["engine"].items():
                 g.create_dataset(k, data=v)
@@ -87,10 +105,13 @@ def read(path) -> dict:
             if f.attrs.get("kind") != KIND:
                 raise RunFileError(f"{path} is not an activegran checkpoint")
             schema = int(f.attrs.get("schema", -1))
-            if schema != CHECKPOINT_SCHEMA:
+            if not 1 <= schema <= CHECKPOINT_SCHEMA:
                 raise RunFileError(f"{path} is a checkpoint of schema {schema}; this "
-                                   f"activegran resumes schema {CHECKPOINT_SCHEMA}")
+                                   f"activegran resumes schemas 1 to {CHECKPOINT_SCHEMA}"
+                                   + ("" if schema < 1 else ": resume it with the activegran "
+                                      f"{as_str(f.attrs.get('version', '?'))} that wrote it"))
             state = dict(
+                schema=schema,
                 host=json.loads(f.attrs["host"]),
                 configs=json.loads(f.attrs["configs"]),
                 outputs=json.loads(f.attrs["outputs"]),
@@ -107,12 +128,33 @@ def read(path) -> dict:
     return state
 
 
+def engine_state(state: dict, fields: dict) -> dict:
+    """The ``/engine`` arrays of a checkpoint read by :func:`read`, completed for an engine
+    whose Taichi fields are ``fields``: a field that came after the checkpoint's format and has
+    a default (:data:`ENGINE_FIELDS`) is filled with it; any other missing field stays missing
+    (``Engine.restore`` names it)."""
+    from taichi.lang.matrix import MatrixField
+    from taichi.lang.util import to_numpy_type
+
+    arrays = dict(state["engine"])
+    for name, f in fields.items():
+        since, default = ENGINE_FIELDS.get(name, (1, None))
+        if name in arrays or default is None or since <= state.get("schema", 1):
+            continue
+        shape = tuple(f.shape)
+        if isinstance(f, MatrixField):
+            shape += (f.n,) if f.ndim == 1 else (f.n, f.m)
+        arrays[name] = np.full(shape, default, dtype=to_numpy_type(f.dtype))
+    return arrays
+
+
 def peek(path) -> dict | None:
     """The ``host`` record of a checkpoint (cheap: no arrays), or None if it is unreadable."""
     h5py = _h5py()
     try:
         with h5py.File(path, "r") as f:
-            if f.attrs.get("kind") != KIND or int(f.attrs.get("schema", -1)) != CHECKPOINT_SCHEMA:
+            if f.attrs.get("kind") != KIND or not 1 <= int(f.attrs.get("schema", -1)) <= \
+                    CHECKPOINT_SCHEMA:
                 return None
             return json.loads(f.attrs["host"])
     except (OSError, KeyError, ValueError, TypeError):

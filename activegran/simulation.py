@@ -298,7 +298,7 @@ class Simulation:
             raise checkpoint.RunFileError(f"{path}: its config is not valid here ({exc})") from None
         sim = cls(configs, threads=threads)
         try:
-            sim.engine.restore(state["engine"])
+            sim.engine.restore(checkpoint.engine_state(state, sim.engine.fields()))
         except ValueError as exc:
             raise checkpoint.RunFileError(f"{path}: {exc}") from None
         checkpoint.restore_simulation(sim, state)

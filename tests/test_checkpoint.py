@@ -1,7 +1,10 @@
 """Checkpoint / restart: a resumed run is bit-identical to an uninterrupted one."""
 
+import json
 import os
+import shutil
 import signal
+from pathlib import Path
 
 import h5py
 import numpy as np
@@ -158,3 +161,57 @@ def test_checkpoint_of_an_earlier_version_is_refused_with_the_fix(tmp_path):
         del f["engine/axis"]
     with pytest.raises(ValueError, match=r"lacks engine field\(s\) axis: .*earlier activegran"):
         Simulation.from_checkpoint(path)
+
+
+# --------------------------------------------------------------------------- the format
+FIXTURE = Path(__file__).parent / "data" / "checkpoint_v1.ckpt"
+
+
+def test_the_engine_fields_are_the_checkpoint_schema():
+    """Every field of an Engine is in checkpoint.ENGINE_FIELDS with the format that first held
+    it (a field added without an entry fails here), and the file lists its /engine schema."""
+    sim = Simulation(small())
+    assert set(sim.engine.fields()) == set(checkpoint.ENGINE_FIELDS)
+    for name, (since, default) in checkpoint.ENGINE_FIELDS.items():
+        assert 1 <= since <= checkpoint.CHECKPOINT_SCHEMA, name
+        assert since == 1 or default is not None, name
+    with h5py.File(FIXTURE, "r") as f:
+        listed = json.loads(f.attrs["engine_fields"])
+        assert sorted(listed) == sorted(f["engine"])
+        assert all(list(f["engine"][k].shape) == shape for k, (shape, _) in listed.items())
+
+
+@pytest.mark.skipif(PRECISION == "float32", reason="the fixture is a float64 checkpoint")
+def test_a_stored_checkpoint_of_format_1_resumes(tmp_path):
+    """tests/data/checkpoint_v1.ckpt (written by tests/data/make_checkpoint_fixture.py, never
+    rewritten): a newer activegran resumes it to the end."""
+    ckpt = tmp_path / "v1.ckpt"
+    shutil.copy(FIXTURE, ckpt)
+    sim = Simulation.from_checkpoint(ckpt)
+    assert sim.started and 0 < sim.step_count < sim.tracks[0].total_steps
+    summary = sim.run(checkpoint=ckpt)[0]
+    assert not ckpt.exists() and sim.tracks[0].done
+    assert np.isfinite(summary["mu"]) and 0.5 < summary["phi"] < 0.9
+
+
+@pytest.mark.skipif(PRECISION == "float32", reason="the fixture is a float64 checkpoint")
+def test_a_field_added_later_resumes_older_checkpoints_with_its_default(tmp_path, monkeypatch):
+    """A field that format 2 added, with a default: a format-1 checkpoint without it resumes,
+    the field set to the default; without a default it is refused naming the field; a format
+    newer than this activegran's is refused in one line."""
+    ckpt = tmp_path / "old.ckpt"
+    shutil.copy(FIXTURE, ckpt)
+    with h5py.File(ckpt, "a") as f:
+        del f["engine/max_overlap"]
+    monkeypatch.setattr(checkpoint, "CHECKPOINT_SCHEMA", 2)
+    monkeypatch.setitem(checkpoint.ENGINE_FIELDS, "max_overlap", (2, 0.25))
+    sim = Simulation.from_checkpoint(ckpt)
+    np.testing.assert_array_equal(sim.engine.largest_overlap(), [0.25])
+    del sim
+    monkeypatch.setitem(checkpoint.ENGINE_FIELDS, "max_overlap", (1, None))
+    with pytest.raises(io.RunFileError, match="lacks engine field.s. max_overlap"):
+        Simulation.from_checkpoint(ckpt)
+    with h5py.File(ckpt, "a") as f:
+        f.attrs["schema"] = 3
+    with pytest.raises(io.RunFileError, match="schema 3; this activegran resumes schemas 1 to 2"):
+        Simulation.from_checkpoint(ckpt)
