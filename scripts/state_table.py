@@ -1,7 +1,7 @@
 """The states of long runs: banded share, first band, and the averages of each state apart.
 
     activegran sweep scripts/sweeps/steady_homogeneous.toml runs/steady
-    python scripts/state_table.py runs/steady -o media/steady_homogeneous
+    python scripts/state_table.py runs/steady -o media/steady_homogeneous [--keep-earlier]
 
 Reads every finished run file ``DIR/points/*.h5`` (:func:`activegran.analysis.states.
 sweep_states`) and writes ``points.csv``, ``table.md`` and ``states.png`` (the states over
@@ -23,12 +23,23 @@ def main(argv=None) -> int:
     p.add_argument("-o", "--output", help="folder for points.csv, table.md, states.png")
     p.add_argument("-I", "--inertial-number", type=float, default=0.01,
                    help="inertial number of the figure (default 0.01)")
+    p.add_argument("--keep-earlier", action="store_true",
+                   help="keep the rows of the -o folder's points.csv whose run files DIR does "
+                        "not hold (runs of an earlier session whose files are gone); a run in "
+                        "DIR replaces its earlier row")
     args = p.parse_args(argv)
     if not Path(args.directory, "points").is_dir():
         print(f"state_table: {args.directory} has no points/ folder: give a sweep directory",
               file=sys.stderr)
         return 1
     rows, skipped = states.sweep_states(args.directory)
+    earlier = Path(args.output or "", "points.csv")
+    if args.keep_earlier and args.output and earlier.is_file():
+        have = {r["file"] for r in rows}
+        kept = [r for r in states.read_csv(earlier) if r["file"] not in have]
+        print(f"state_table: kept {len(kept)} earlier row(s) of {earlier}", file=sys.stderr)
+        rows = sorted(rows + kept, key=lambda r: (r["inertial_number"], r["particles"],
+                                                  r["activity"], r["seed"]))
     table = states.markdown(rows)
     print(table, end="")
     for s in skipped:

@@ -170,4 +170,18 @@ def test_state_table_reads_the_states_of_the_run_files(tiny_run_file, tmp_path, 
     rows = (tmp_path / "out" / "points.csv").read_text().splitlines()
     assert len(rows) == 2 and rows[0].startswith("particles,inertial_number,activity")
     assert (tmp_path / "out" / "states.png").stat().st_size > 1000
+    # a row of an earlier session whose run file is gone is kept with --keep-earlier, and
+    # the rows read back are the rows written
+    from activegran.analysis import states
+
+    earlier = dict(states.read_csv(tmp_path / "out" / "points.csv")[0], file="gone.h5",
+                   particles=500)
+    states.write_csv([earlier], tmp_path / "out" / "points.csv")
+    assert mod.main([str(folder), "-o", str(tmp_path / "out"), "--keep-earlier"]) == 0
+    back = states.read_csv(tmp_path / "out" / "points.csv")
+    assert [r["file"] for r in back] == ["a.h5", "gone.h5"]
+    assert {k: v for k, v in back[1].items() if v == v} == {
+        k: v for k, v in earlier.items() if v == v}          # NaN cells aside
+    assert mod.main([str(folder), "-o", str(tmp_path / "out")]) == 0   # without: dropped
+    assert [r["file"] for r in states.read_csv(tmp_path / "out" / "points.csv")] == ["a.h5"]
     assert mod.main([str(tmp_path / "nowhere")]) == 1

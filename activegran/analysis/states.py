@@ -99,6 +99,30 @@ def write_csv(rows: list[dict], path):
             w.writerow([_cell(r.get(c, "")) for c in COLUMNS])
 
 
+_INTEGERS = ("particles", "seed", "banded_episodes")
+_FLAGS = ("stationary", "homogeneous")
+_TEXTS = ("stationary_note", "homogeneous_note", "file")
+
+
+def read_csv(path) -> list[dict]:
+    """The rows :func:`write_csv` wrote (numbers as numbers, empty cells as NaN)."""
+    rows = []
+    with open(path, newline="") as fh:
+        for cells in csv.DictReader(fh):
+            row = {}
+            for key, text in cells.items():
+                if key in _TEXTS:
+                    row[key] = text
+                elif key in _INTEGERS:
+                    row[key] = int(text)
+                elif key in _FLAGS:
+                    row[key] = bool(int(text))
+                else:
+                    row[key] = float(text) if text else np.nan
+            rows.append(row)
+    return rows
+
+
 def _pm(r, key, fmt=".3f"):
     v, e = r.get(key, np.nan), r.get(key + "_err", np.nan)
     if not np.isfinite(v):
