@@ -15,16 +15,22 @@ from tests.conftest import PRECISION
 
 ROOT = Path(__file__).resolve().parents[1]
 FLOAT32_FILES = ("tests/test_contact.py", "tests/test_conservation.py", "tests/test_checkpoint.py")
+FLOAT64_ONLY = "the fixture is a float64 checkpoint"   # tests/test_checkpoint.py
 
 
 @pytest.mark.slow
 @pytest.mark.skipif(PRECISION == "float32", reason="this session is the float32 one")
 def test_float32_passes_the_two_body_conservation_and_checkpoint_tests():
     env = dict(os.environ, ACTIVEGRAN_TEST_PRECISION="float32")
-    run = subprocess.run([sys.executable, "-m", "pytest", "-q", "--run-slow", *FLOAT32_FILES],
-                         cwd=ROOT, env=env, capture_output=True, text=True, timeout=1200)
+    run = subprocess.run([sys.executable, "-m", "pytest", "-q", "-rs", "--run-slow",
+                          *FLOAT32_FILES], cwd=ROOT, env=env, capture_output=True, text=True,
+                         timeout=1200)
     assert run.returncode == 0, run.stdout[-4000:] + run.stderr[-2000:]
-    assert " passed" in run.stdout and "skipped" not in run.stdout, run.stdout[-2000:]
+    assert " passed" in run.stdout, run.stdout[-2000:]
+    # nothing skipped but the tests of a stored float64 checkpoint
+    reasons = [line.rsplit(": ", 1)[-1] for line in run.stdout.splitlines()
+               if line.startswith("SKIPPED")]
+    assert set(reasons) <= {FLOAT64_ONLY}, run.stdout[-2000:]
 
 
 def test_a_second_precision_in_one_process_is_a_one_line_error():
