@@ -133,18 +133,16 @@ def engine_state(state: dict, fields: dict) -> dict:
     whose Taichi fields are ``fields``: a field that came after the checkpoint's format and has
     a default (:data:`ENGINE_FIELDS`) is filled with it; any other missing field stays missing
     (``Engine.restore`` names it)."""
-    from taichi.lang.matrix import MatrixField
     from taichi.lang.util import to_numpy_type
+
+    from .engine import array_shape
 
     arrays = dict(state["engine"])
     for name, f in fields.items():
         since, default = ENGINE_FIELDS.get(name, (1, None))
         if name in arrays or default is None or since <= state.get("schema", 1):
             continue
-        shape = tuple(f.shape)
-        if isinstance(f, MatrixField):
-            shape += (f.n,) if f.ndim == 1 else (f.n, f.m)
-        arrays[name] = np.full(shape, default, dtype=to_numpy_type(f.dtype))
+        arrays[name] = np.full(array_shape(f), default, dtype=to_numpy_type(f.dtype))
     return arrays
 
 

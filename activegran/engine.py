@@ -110,6 +110,17 @@ def load(field, array):
     field.from_numpy(np.asarray(array, dtype=to_numpy_type(field.dtype), order="C"))
 
 
+def array_shape(field) -> tuple:
+    """The shape of ``field.to_numpy()``: the field's, then (n,) or (n, m) for a vector or
+    matrix field."""
+    from taichi.lang.matrix import MatrixField
+
+    shape = tuple(field.shape)
+    if isinstance(field, MatrixField):
+        shape += (field.n,) if field.ndim == 1 else (field.n, field.m)
+    return shape
+
+
 @ti.data_oriented
 class Engine(Phases):
     """``systems`` x ``particles`` grains: the state and phases of :class:`Phases`, the
@@ -352,13 +363,9 @@ class Engine(Phases):
             raise ValueError(f"the checkpoint lacks engine field(s) {', '.join(missing)}: "
                              "it was written by an earlier activegran, before they were "
                              "added; resume it with that version, or rerun the run")
-        from taichi.lang.matrix import MatrixField
-
         for k, f in fields.items():
             a = np.asarray(state[k])
-            shape = tuple(f.shape)
-            if isinstance(f, MatrixField):   # what to_numpy gives: (..., n) or (..., n, m)
-                shape += (f.n,) if f.ndim == 1 else (f.n, f.m)
+            shape = array_shape(f)
             if a.shape != shape:
                 raise ValueError(f"checkpoint field {k} has shape {a.shape}, the engine "
                                  f"{shape}: not a checkpoint of this batch")

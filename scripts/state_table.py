@@ -38,8 +38,7 @@ def main(argv=None) -> int:
         have = {r["file"] for r in rows}
         kept = [r for r in states.read_csv(earlier) if r["file"] not in have]
         print(f"state_table: kept {len(kept)} earlier row(s) of {earlier}", file=sys.stderr)
-        rows = sorted(rows + kept, key=lambda r: (r["inertial_number"], r["particles"],
-                                                  r["activity"], r["seed"]))
+        rows = sorted(rows + kept, key=states.row_order)
     table = states.markdown(rows)
     print(table, end="")
     for s in skipped:

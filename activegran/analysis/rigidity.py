@@ -64,10 +64,10 @@ class RigidityTransition:
     """``A_t``, where ``mu_c(A)`` reaches zero (docs/model.md 7): the root of a hinge fitted
     to every ``mu_c(A)`` (a plateau, a straight fall, zero above), its error from a bootstrap
     over the activities (``bootstrap`` resamples, fixed seed; the error is half the width of
-the central 68 % of their roots).  It needs ``min_points``
-    activities and one at least where ``mu_c`` has reached zero (``mu_c <= max(zero_tolerance,
-    2 mu_c_err)``) at or above the root: otherwise the fall's end is an extrapolation and
-    ``A_t`` is not determined (the reason says so).
+    the central 68 % of their roots).  It needs ``min_points`` activities and one at least
+    where ``mu_c`` has reached zero (``mu_c <= max(zero_tolerance, 2 mu_c_err)``) at or above
+    the root: otherwise the fall's end is an extrapolation and ``A_t`` is not determined (the
+    reason says so).
 
     Also, as a cross-check (:attr:`line`): the straight line through the falling part,
     extrapolated to zero, as before the hinge.  The plateau level is the mean ``mu_c`` of the

@@ -79,8 +79,13 @@ def sweep_states(directory) -> tuple[list[dict], list[str]]:
             rows.append(run_states(path))
         except (io.RunFileError, KeyError, ValueError, OSError) as exc:
             skipped.append(f"{path.name}: {' '.join(str(exc).split())}")
-    rows.sort(key=lambda r: (r["inertial_number"], r["particles"], r["activity"], r["seed"]))
+    rows.sort(key=row_order)
     return rows, skipped
+
+
+def row_order(r: dict) -> tuple:
+    """The order of the table's rows: by I, N, A, seed."""
+    return r["inertial_number"], r["particles"], r["activity"], r["seed"]
 
 
 def _cell(v) -> str:
