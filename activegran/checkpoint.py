@@ -248,7 +248,8 @@ def simulation_state(sim) -> dict:
             hist_x=np.array(t.hist_x, dtype=np.int64).reshape(-1, nb),
             hist_v=np.array(t.hist_v, dtype=np.int64).reshape(-1, nb),
             dz_hist=np.array(t.dz_hist, dtype=np.int64).reshape(-1, len(DZ_BINS) - 1),
-            last_acc=np.zeros(0) if t.last_acc is None else t.last_acc))
+            last_acc=np.zeros(0) if t.last_acc is None else t.last_acc,
+            **({f"swim_{k}": v for k, v in t.swim.state().items()} if t.swim else {})))
     prep = getattr(sim, "preparation_result", None)
     host = dict(
         prepared=sim.prepared, started=sim.started, step_count=sim.step_count,
@@ -266,6 +267,7 @@ def restore_simulation(sim, state: dict):
     """Put the host side of :func:`simulation_state` back into ``sim`` (whose engine has
     been restored already)."""
     from .operations import Track
+    from .swim import SwimWindows, for_run
 
     h = state["host"]
     sim.prepared, sim.started = bool(h["prepared"]), bool(h["started"])
@@ -283,6 +285,10 @@ def restore_simulation(sim, state: dict):
         t.hist_x, t.hist_v = list(arr["hist_x"]), list(arr["hist_v"])
         t.dz_hist = list(arr["dz_hist"])
         t.last_acc = np.array(arr["last_acc"]) if meta["has_last_acc"] else None
+        kept = {k[5:]: v for k, v in arr.items() if k.startswith("swim_")}
+        # a checkpoint from before the windows: they start afresh at the resume
+        t.swim = (SwimWindows.from_state(kept) if kept
+                  else for_run(sim.configs[len(sim.tracks)].run))
         sim.tracks.append(t)
     sim.outputs = list(state["outputs"])
     sim._resume_rows = [r or {} for r in h["rows"]]

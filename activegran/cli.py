@@ -161,6 +161,7 @@ def format_summary(s: dict, path, sim=None, note: str | None = None) -> str:
     """The closing one-screen summary of a run (``note``: how the transient was chosen)."""
     from .observables import orientation_text
     from .steadiness import verdict_text
+    from .swim import text as swim_text
 
     def pm(key, fmt=".4f"):
         v, e = s[key], s.get(key + "_err", float("nan"))
@@ -188,6 +189,7 @@ def format_summary(s: dict, path, sim=None, note: str | None = None) -> str:
         f"  delta_sigma = {pm('delta_sigma')}   (sigma_xx/P - 1; (sigma_xx - sigma_yy)/P = "
         f"{pm('delta_sigma_diff')})",
         *orientation_text(s),
+        *swim_text(s),
     ]
     if sim is not None and getattr(sim, "wall_time", None):
         n = sim.configs[0].system.particles

@@ -212,7 +212,22 @@ def steady_state(cfg, track, homogeneous_only: bool = False) -> dict:
     out.update(orientation_summary(hists["x"], hists["v"], cfg.system.particles, blocks))
     dz = np.array([t.dz_hist[k] for k in kept]).reshape(len(kept), -1)
     out["dz_hist"] = dz.sum(axis=0) if kept else np.zeros(len(DZ_BINS) - 1, dtype=np.int64)
+    out.update(swim_summary(t.swim, cfg, set(strains[used].tolist()) if keep else set()))
     out["strain_averaged"] = float(strains[-1] - cfg.run.transient_strain) if keep else 0.0
     out["samples"] = len(kept)
     out["steps"] = int(t.total_steps)
     return out
+
+
+def swim_summary(windows, cfg, kept_strains: set) -> dict:
+    """:func:`activegran.swim.summary` of the records made at the kept samples' strains
+    (after the transient, and in the homogeneous episodes when only those are averaged)."""
+    from . import swim
+
+    if windows is None or len(windows.records) < 2:
+        return {}
+    recs = windows.records
+    times = np.array([r["time"] for r in recs])
+    strains = np.array([r["strain"] for r in recs])
+    return swim.summary(recs, float(np.mean(np.diff(strains))), float(np.mean(np.diff(times))),
+                        cfg.flow.pressure, keep=[s in kept_strains for s in strains])

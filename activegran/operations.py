@@ -23,7 +23,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from . import homogeneity, observables
+from . import homogeneity, observables, swim
 from .observables import DZ_BINS, DZ_NEAR_TWO  # noqa: F401 (DZ_BINS: API)
 
 
@@ -43,6 +43,7 @@ class Track:
     last_acc: np.ndarray | None = None
     last_acc_steps: int = 0
     profile_bins: int = 0    # layers of the y profiles, fixed at the first sample
+    swim: swim.SwimWindows | None = None   # the windowed swim stress (run.swim_windows > 0)
     done: bool = False
     failed: str | None = None
 
@@ -77,6 +78,7 @@ class Sampler:
         acc, steps = view["acc"][b], int(view["acc_steps"][b])
         if t.last_acc is None or not record:
             t.last_acc, t.last_acc_steps = acc.copy(), steps
+            self._swim(sim, view, b, None)       # the windows start with the shear
             return
         if steps == t.last_acc_steps:
             return
@@ -99,6 +101,8 @@ class Sampler:
         t.hist_x.append(hist_x.copy())
         t.hist_v.append(hist_v.copy())
         t.dz_hist.append(dz_hist)
+        rec = self._swim(sim, view, b, [sample[f"sigma_{c}"] + sample[f"kinetic_{k}"]
+                                        for c, k in zip(swim.COMPONENTS, SYMMETRIC)])
         w = sim.writers[b]
         if w is not None:
             obs = dict(sample)
@@ -108,6 +112,24 @@ class Sampler:
             obs["delta_z_histogram"] = dz_hist
             obs.update({k: hom[k] for k in homogeneity.PROFILES})
             w.append_observables(int(step), float(time_), obs)
+            if rec is not None:
+                w.append_observables(int(step), float(time_), dict(
+                    swim_window_stress=rec["swim"], orientation_correlation=rec["corr_e"],
+                    swim_contact_kinetic=rec["ck"]))
+
+    @staticmethod
+    def _swim(sim, view, b: int, ck):
+        """Push system b's sample into its swim-stress windows (:mod:`activegran.swim`)."""
+        sw = sim.tracks[b].swim
+        if sw is None:
+            return None
+        rate, ly = float(view["shear_rate"][b]), float(view["ly"][b])
+        theta = view["theta"][b]
+        axes = np.stack([np.cos(theta), np.sin(theta)], axis=-1)
+        v = swim.lattice_velocities(view["u"][b], view["image"][b][:, 1], rate, ly)
+        return sw.push(float(view["clock"][1][b]), float(view["clock"][0][b]), view["r"][b],
+                       axes, v, rate, float(view["force_now"][b]),
+                       float(view["lx"][b]) * ly, ck)
 
 
 @dataclass
@@ -153,19 +175,30 @@ def default_operations(track) -> list:
             KymographWriter(Periodic(track.kymo_every))]
 
 
+# the kinetic stress is symmetric: its yx is its xy
+SYMMETRIC = ("xx", "xy", "xy", "yy")
+
+
+def engine_view(e) -> dict:
+    """What the operations read from the engine at a step, for every system: one observe
+    launch and one copy of each field."""
+    e.observe()
+    return dict(
+        hist_x=e.hist_x.to_numpy(), hist_v=e.hist_v.to_numpy(),
+        delta_z=e.delta_z.to_numpy(), acc=e.acc.to_numpy(), acc_steps=e.acc_steps.to_numpy(),
+        x=e.x.to_numpy(), u=e.u.to_numpy(), theta=e.theta.to_numpy(),
+        r=e.unwrapped_positions(), image=e.image.to_numpy(), lx=e.lx.to_numpy(),
+        ly=e.ly.to_numpy(), shear_rate=e.shear_rate.to_numpy(),
+        force_now=e.force_now.to_numpy(),
+        clock=(e.strain.to_numpy(), e.time.to_numpy(), e.steps.to_numpy()))
+
+
 def observe(sim) -> dict:
-    """What the operations of one step read from the engine: one observe launch and one copy
-    of each field per step, shared by every system due at it."""
+    """:func:`engine_view` of the present step, shared by every system due at it."""
     cached = getattr(sim, "_observed", None)
     if cached is not None and cached["at"] == sim.step_count:
         return cached
-    e = sim.engine
-    e.observe()
-    sim._observed = dict(
-        at=sim.step_count, hist_x=e.hist_x.to_numpy(), hist_v=e.hist_v.to_numpy(),
-        delta_z=e.delta_z.to_numpy(), acc=e.acc.to_numpy(), acc_steps=e.acc_steps.to_numpy(),
-        x=e.x.to_numpy(), u=e.u.to_numpy(), theta=e.theta.to_numpy(),
-        clock=(e.strain.to_numpy(), e.time.to_numpy(), e.steps.to_numpy()))
+    sim._observed = dict(engine_view(sim.engine), at=sim.step_count)
     return sim._observed
 
 

@@ -47,6 +47,7 @@ from .observables import INSTANT
 from .operations import DZ_BINS, Track, default_operations  # noqa: F401 (DZ_BINS: API)
 from .preparation import initial_state
 from .runfile import RunFileError
+from .swim import for_run as swim_windows
 
 SUMMARY_KEYS = (
     "inertial_number", "activity", "mu", "phi", "coordination", "sliding_fraction",
@@ -192,6 +193,7 @@ class Simulation:
                 obs_every=max(1, round(r.observable_interval * per_strain)),
                 frame_every=max(1, round(r.frame_interval * per_strain)),
                 kymo_every=max(1, round(r.kymograph_interval * per_strain)),
+                swim=swim_windows(r),
             ))
         return tracks
 

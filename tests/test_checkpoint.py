@@ -20,6 +20,7 @@ SMALL = {
     "flow.activity": 0.4, "run.strain": 0.3, "run.transient_strain": 0.05,
     "run.observable_interval": 0.01, "run.frame_interval": 0.04,
     "run.kymograph_interval": 0.02, "run.error_blocks": 4,
+    "run.swim_windows": 3, "run.swim_window_spacing": 0.03,   # records from strain 0.06
     "engine.precision": PRECISION,   # tests/test_precision.py runs this file in float32 too
 }
 

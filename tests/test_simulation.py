@@ -64,10 +64,12 @@ def test_cli_run_writes_complete_file(tmp_path, capsys):
     out = tmp_path / "tiny.h5"
     rc = main(["run", "-N", "40", "--strain", "0.4", "--transient", "0.1", "-I", "0.1",
                "--set", "preparation.duration=2", "--set", "run.frame_interval=0.2",
+               "--set", "run.swim_window_spacing=0.05", "--set", "run.swim_windows=3",
                "-q", "-o", str(out)])
     assert rc == 0
     text = capsys.readouterr().out
     assert "mu" in text and "phi" in text and "noise floor" in text
+    assert "swim stress over a strain of 0.12" in text and "gamma_dot tau_e" in text
     summary = io.read_summary(out)
     for key in SUMMARY_KEYS:
         assert key in summary, key
@@ -102,8 +104,10 @@ def test_cli_run_writes_complete_file(tmp_path, capsys):
     assert np.all(obs["phi_profile"][1] >= 0) and np.all(np.isfinite(obs["banded"][1]))
     from activegran.analysis.selection import run_summary
     again = run_summary(out)                   # the summary recomputed from the file's samples
-    for key in ("mu", "mu_err", "phi", "delta_z", "stationary", "homogeneous", "axis_ex_raw"):
+    for key in ("mu", "mu_err", "phi", "delta_z", "stationary", "homogeneous", "axis_ex_raw",
+                "mu_ckw", "delta_sigma_p_ckwn_err", "swim_records"):
         assert again[key] == summary[key], key
+    np.testing.assert_array_equal(again["swim_lab"], summary["swim_lab"])
     assert main(["info", str(out)]) == 0
     info = capsys.readouterr().out
     assert "complete" in info and "stationary = false" in info

@@ -91,9 +91,27 @@ def run_summary(path, homogeneous_only: bool = False) -> dict:
     track.hist_x = list(obs["orientation_histogram_x"][1][:rows])
     track.hist_v = list(obs["orientation_histogram_v"][1][:rows])
     track.dz_hist = list(obs["delta_z_histogram"][1][:rows])
+    track.swim = swim_records(obs)
     summary = steady_state(cfg, track, homogeneous_only=homogeneous_only)
     try:
         summary["steps"] = int(io.read_summary(path)["steps"])
     except (io.RunFileError, KeyError):
         summary.pop("steps")
     return summary
+
+
+def swim_records(obs: dict):
+    """The swim-stress windows' records of a run file's observables (None without them), each
+    at the strain of the sample it was made at."""
+    from activegran.swim import SwimWindows
+
+    if "swim_window_stress" not in obs:
+        return None
+    times, stress = obs["swim_window_stress"]
+    strain_at = dict(zip(obs["strain"][0].tolist(), obs["strain"][1].tolist()))
+    rows = [k for k, t in enumerate(times.tolist()) if t in strain_at]
+    windows = SwimWindows(stress.shape[2], 1)
+    windows.records = [dict(strain=strain_at[float(times[k])], time=float(times[k]),
+                            swim=stress[k], corr_e=obs["orientation_correlation"][1][k],
+                            ck=obs["swim_contact_kinetic"][1][k]) for k in rows]
+    return windows
