@@ -164,3 +164,32 @@ def test_the_engines_circling_disk_gives_the_closed_form():
                                    atol=1e-5 * abs(want).max())
         np.testing.assert_allclose(rec["swim"][2, j - 1], want, rtol=0,
                                    atol=5e-3 * abs(want).max())
+
+
+def test_convergence_table_combines_the_seeds_window_by_window(tmp_path):
+    """activegran.analysis.swim_windows: per activity, the seeds' per-window means averaged and
+    their errors combined as independent; runs with other windows are refused."""
+    from activegran.analysis import swim_windows
+
+    runs = []
+    for seed, theta0 in ((1, [0.2, 1.9]), (2, [0.9, 4.1])):
+        sw, _, _ = feed(np.array(theta0), 0.01, 401, 4, 6)
+        s = swim.summary(sw.records, 0.04, 0.04, 1.0)
+        s.update(activity=0.5, inertial_number=0.01, seed=seed, mu_ck=0.1, mu_ck_err=0.01,
+                 pressure_ck=1.0, pressure_ck_err=0.02)
+        runs.append(s)
+    text = swim_windows.markdown(runs, every=3)
+    rows = [line for line in text.splitlines() if line.startswith("| 0.")]
+    assert [r.split(" | ")[0] for r in rows] == ["| 0.12", "| 0.24"]    # windows 3 and 6
+    last = rows[-1].split(" | ")
+    mean = 0.5 * (runs[0]["mu_ckw_w"][-1] + runs[1]["mu_ckw_w"][-1])
+    err = math.hypot(runs[0]["mu_ckw_w_err"][-1], runs[1]["mu_ckw_w_err"][-1]) / 2
+    assert last[7] == f"{mean:.4f} ± {err:.4f}"
+    assert last[2] == f"{-0.5 * (runs[0]['swim_lab'][-1, 1] + runs[1]['swim_lab'][-1, 1]):.4f}" \
+        f" ± {math.hypot(runs[0]['swim_lab_err'][-1, 1], runs[1]['swim_lab_err'][-1, 1]) / 2:.4f}"
+    assert "seeds 1, 2" in text and "mu_ck = 0.1000 ± 0.0071" in text
+    swim_windows.figure(runs, tmp_path / "w.png")
+    assert (tmp_path / "w.png").stat().st_size > 1000
+    other = dict(runs[1], swim_windows=runs[1]["swim_windows"][:3])
+    with pytest.raises(ValueError, match="different swim windows"):
+        swim_windows.markdown([runs[0], other])
