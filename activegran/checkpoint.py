@@ -253,7 +253,7 @@ def simulation_state(sim) -> dict:
     prep = getattr(sim, "preparation_result", None)
     host = dict(
         prepared=sim.prepared, started=sim.started, step_count=sim.step_count,
-        prep_done=sim._prep_done, failures={str(b): m for b, m in sim.failures.items()},
+        prep_done=sim.preparation_steps_done, failures={str(b): m for b, m in sim.failures.items()},
         strain=sim.engine.strain.to_numpy().tolist() if sim.started else [0.0] * sim.systems,
         preparation_result=None if prep is None else {k: v.tolist() for k, v in prep.items()},
         tracks=tracks,
@@ -271,7 +271,7 @@ def restore_simulation(sim, state: dict):
 
     h = state["host"]
     sim.prepared, sim.started = bool(h["prepared"]), bool(h["started"])
-    sim.step_count, sim._prep_done = int(h["step_count"]), int(h["prep_done"])
+    sim.step_count, sim.preparation_steps_done = int(h["step_count"]), int(h["prep_done"])
     sim.failures = {int(b): m for b, m in h["failures"].items()}
     if h["preparation_result"] is not None:
         sim.preparation_result = {k: np.array(v) for k, v in h["preparation_result"].items()}
@@ -291,7 +291,7 @@ def restore_simulation(sim, state: dict):
                   else for_run(sim.configs[len(sim.tracks)].run))
         sim.tracks.append(t)
     sim.outputs = list(state["outputs"])
-    sim._resume_rows = [r or {} for r in h["rows"]]
+    sim.resume_rows = [r or {} for r in h["rows"]]
 
 
 @contextlib.contextmanager

@@ -141,14 +141,17 @@ class DemoLoop:
 
     def step_frame(self) -> dict:
         """Advance ``steps_per_frame`` steps (unless paused); returns :meth:`readout`."""
+        from activegran.observables import interval_mean
+
         engine = self.sim.engine
         if not self.paused:
-            before, steps_before = engine.acc.to_numpy()[0], int(engine.acc_steps.to_numpy()[0])
+            before, steps_before = engine.running_sums()
             engine.advance(self.steps_per_frame)
             self.sim.check_health(stage="demo")
-            after, steps_after = engine.acc.to_numpy()[0], int(engine.acc_steps.to_numpy()[0])
-            if steps_after > steps_before:
-                self._readout = self._readout_from((after - before) / (steps_after - steps_before))
+            after, steps_after = engine.running_sums()
+            mean = interval_mean(before[0], steps_before[0], after[0], steps_after[0])
+            if mean is not None:
+                self._readout = self._readout_from(mean)
         return self.readout()
 
     def readout(self) -> dict:

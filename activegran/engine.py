@@ -375,6 +375,12 @@ class Engine(Phases):
     def elastic_energy(self) -> np.ndarray:
         return self.obs_partial.to_numpy()[:, :, 0].sum(axis=1)
 
+    def running_sums(self) -> tuple[np.ndarray, np.ndarray]:
+        """The per-step observables (:data:`activegran.observables.INSTANT`) summed since the
+        last reset, (B, columns), and the steps summed, (B,):
+        :func:`activegran.observables.interval_mean` of two readings is the mean between."""
+        return self.acc.to_numpy(), self.acc_steps.to_numpy()
+
     def largest_overlap(self) -> np.ndarray:
         """Largest overlap delta [d] seen so far, per system."""
         return self.max_overlap.to_numpy()

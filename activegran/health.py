@@ -30,8 +30,8 @@ def check(engine, skip=()) -> dict[int, str]:
         if b in skip:
             continue
         if flags[b] & FLAG_NEIGHBOUR_OVERFLOW:
-            counts = e.neighbours.nb_n.to_numpy()[b]
-            found[b] = (f"grain {int(np.argmax(counts))} has more than "
+            grain, _ = e.neighbours.most_listed(b)
+            found[b] = (f"grain {grain} has more than "
                         f"engine.neighbour_capacity = {e.neighbours.C} neighbours: raise it, "
                         f"or the packing collapsed (time step too large?)")
         elif flags[b] & FLAG_CELL_OVERFLOW:
@@ -60,13 +60,9 @@ def check(engine, skip=()) -> dict[int, str]:
 
 def worst_pair(engine, b: int) -> tuple[int, int, float]:
     """The listed pair of system b that overlaps most now: (i, j, overlap [d])."""
-    e, nl = engine, engine.neighbours
+    e = engine
     x, d = e.x.to_numpy()[b], e.diameter.to_numpy()[b]
-    nb, nn = nl.nb.to_numpy()[b], nl.nb_n.to_numpy()[b]
-    kk, mm = nl.nb_k.to_numpy()[b].astype(float), nl.nb_m.to_numpy()[b].astype(float)
-    used = np.arange(nb.shape[1])[None, :] < nn[:, None]
-    i = np.broadcast_to(np.arange(len(x))[:, None], nb.shape)[used]
-    j, kk, mm = nb[used], kk[used], mm[used]
+    i, j, kk, mm = e.neighbours.listed_pairs(b)
     if len(i) == 0:
         return -1, -1, 0.0
     dr = geometry.image_displacement(x[i], x[j], kk, mm, float(e.lx[b]), float(e.ly[b]),

@@ -204,6 +204,11 @@ class RunWriter:
         f.flush()
         return self
 
+    def set_parameters(self, **values):
+        """Add attributes to the file's ``parameters`` group (results of the preparation)."""
+        with self._writing():
+            self.f["parameters"].attrs.update(values)
+
     def rows(self) -> dict:
         """Length of every time series now, the observables gathered written first (stored
         in checkpoints)."""

@@ -25,6 +25,7 @@ history is written too.
 
 import math
 
+import numpy as np
 import taichi as ti
 
 from .geometry import taichi_funcs
@@ -97,6 +98,20 @@ class NeighbourList:
 
         return {k: v for k, v in vars(self).items()
                 if isinstance(v, Field) and k not in self.DERIVED}
+
+    def listed_pairs(self, b: int):
+        """System b's listed pairs as numpy arrays ``(i, j, k, m)``: grain i lists grain j
+        at the image ``k a_1 + m a_2`` (each pair from both sides)."""
+        nb, nn = self.nb.to_numpy()[b], self.nb_n.to_numpy()[b]
+        used = np.arange(nb.shape[1])[None, :] < nn[:, None]
+        i = np.broadcast_to(np.arange(nb.shape[0])[:, None], nb.shape)[used]
+        return (i, nb[used], self.nb_k.to_numpy()[b][used].astype(float),
+                self.nb_m.to_numpy()[b][used].astype(float))
+
+    def most_listed(self, b: int) -> tuple[int, int]:
+        """(grain, count) of system b's grain with the most listed neighbours."""
+        counts = self.nb_n.to_numpy()[b]
+        return int(np.argmax(counts)), int(counts.max())
 
     def forget_mirrors(self):
         """The rows were loaded from outside: :meth:`mirror` them again before use."""

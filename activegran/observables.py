@@ -50,6 +50,14 @@ ORIENTATION = (("axis_ex", "amp_ex", "x", 2, "axis e-x  ", "axial, mod 180"),
                ("angle_ev", "amp_ev", "v", 1, "angle e-v ", "polar"))
 
 
+def interval_mean(acc_then, steps_then: int, acc_now, steps_now: int):
+    """The mean of the per-step observables over the steps between two readings of the
+    engine's running sums (``Engine.acc``, ``acc_steps``); None when no step was taken."""
+    if steps_now == steps_then:
+        return None
+    return (np.asarray(acc_now) - np.asarray(acc_then)) / (steps_now - steps_then)
+
+
 def from_means(mean, pressure: float) -> dict:
     """Measured quantities from one row of means over :data:`INSTANT` (docs/model.md 6).
 

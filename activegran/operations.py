@@ -4,7 +4,8 @@
 Each system of a :class:`~activegran.simulation.Simulation` has a list of operations
 (``sim.operations[b]``); after the steps that reach a step number its trigger fires at, the
 Simulation calls ``operation.act(sim, b)`` in list order, and operations with ``at_end`` also
-act at the system's last step.  The default list, made from the run's intervals
+act at the system's last step; an operation with a ``begin(sim, b)`` method has it called
+once, at the shear's first step.  The default list, made from the run's intervals
 (``run.observable_interval``, ``run.frame_interval``, ``run.kymograph_interval`` in strain):
 
 1. :class:`Sampler`: the average of every step since the last sample (docs/model.md 6),
@@ -13,12 +14,17 @@ act at the system's last step.  The default list, made from the run's intervals
 3. :class:`KymographWriter`: the colour line along y = 0 (not at the end).
 
 An operation of one's own is an object with ``trigger``, ``at_end`` and ``act(sim, b)``
-appended to ``sim.operations[b]`` after the run has started (a checkpoint keeps only the
-default ones).
+appended to ``sim.operations[b]`` once the shear has started (from ``run``'s callback, which
+first fires after the first sample).  A checkpoint keeps data, not code: it stores the default
+operations' state (the tracks), and :meth:`Simulation.from_checkpoint` makes the default list
+again; an operation of one's own may hold anything (open files, closures, other objects) and
+is not stored, so append it again to the resumed Simulation's ``operations[b]`` before
+``run``.
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -72,17 +78,23 @@ class Sampler:
     trigger: Periodic
     at_end: bool = True
 
-    def act(self, sim, b: int, record: bool = True):
-        view = observe(sim)
+    def begin(self, sim, b: int):
+        """At the shear's start: where the running sums stand, the windows' first entry."""
+        view = sim.view()
         t = sim.tracks[b]
+        t.last_acc, t.last_acc_steps = view["acc"][b].copy(), int(view["acc_steps"][b])
+        self._swim(sim, view, b, None)
+
+    def act(self, sim, b: int):
+        view = sim.view()
+        t = sim.tracks[b]
+        if t.last_acc is None:
+            self.begin(sim, b)
+            return
         acc, steps = view["acc"][b], int(view["acc_steps"][b])
-        if t.last_acc is None or not record:
-            t.last_acc, t.last_acc_steps = acc.copy(), steps
-            self._swim(sim, view, b, None)       # the windows start with the shear
+        mean = observables.interval_mean(t.last_acc, t.last_acc_steps, acc, steps)
+        if mean is None:
             return
-        if steps == t.last_acc_steps:
-            return
-        mean = (acc - t.last_acc) / (steps - t.last_acc_steps)
         t.last_acc, t.last_acc_steps = acc.copy(), steps
         strain, time_, step = (c[b] for c in view["clock"])
         hist_x, hist_v, dz = view["hist_x"][b], view["hist_v"][b], view["delta_z"][b]
@@ -134,10 +146,13 @@ class Sampler:
 
 @dataclass
 class FrameWriter:
-    """A frame of system b into its run file."""
+    """A frame of system b into its run file (the first at the shear's start)."""
 
     trigger: Periodic
     at_end: bool = True
+
+    def begin(self, sim, b: int):
+        self.act(sim, b)
 
     def act(self, sim, b: int):
         w = sim.writers[b]
@@ -169,6 +184,20 @@ class KymographWriter:
         w.append_observables(fr.step, fr.time, {"kymograph": line.astype(np.float32)})
 
 
+def track_for(cfg, strain_per_step: float, strain=None) -> Track:
+    """The track of a system sheared by ``strain_per_step`` a step for ``strain`` (default
+    ``run.strain``), its intervals rounded to whole steps."""
+    per_strain = 1.0 / strain_per_step    # steps per unit strain
+    r = cfg.run
+    return Track(
+        total_steps=int(math.ceil((strain or r.strain) * per_strain)),
+        obs_every=max(1, round(r.observable_interval * per_strain)),
+        frame_every=max(1, round(r.frame_interval * per_strain)),
+        kymo_every=max(1, round(r.kymograph_interval * per_strain)),
+        swim=swim.for_run(r),
+    )
+
+
 def default_operations(track) -> list:
     """Sampler, frame writer, kymograph writer at a system's intervals [steps]."""
     return [Sampler(Periodic(track.obs_every)), FrameWriter(Periodic(track.frame_every)),
@@ -183,9 +212,10 @@ def engine_view(e) -> dict:
     """What the operations read from the engine at a step, for every system: one observe
     launch and one copy of each field."""
     e.observe()
+    acc, acc_steps = e.running_sums()
     return dict(
         hist_x=e.hist_x.to_numpy(), hist_v=e.hist_v.to_numpy(),
-        delta_z=e.delta_z.to_numpy(), acc=e.acc.to_numpy(), acc_steps=e.acc_steps.to_numpy(),
+        delta_z=e.delta_z.to_numpy(), acc=acc, acc_steps=acc_steps,
         x=e.x.to_numpy(), u=e.u.to_numpy(), theta=e.theta.to_numpy(),
         r=e.unwrapped_positions(), image=e.image.to_numpy(), lx=e.lx.to_numpy(),
         ly=e.ly.to_numpy(), shear_rate=e.shear_rate.to_numpy(),
@@ -193,13 +223,6 @@ def engine_view(e) -> dict:
         clock=(e.strain.to_numpy(), e.time.to_numpy(), e.steps.to_numpy()))
 
 
-def observe(sim) -> dict:
-    """:func:`engine_view` of the present step, shared by every system due at it."""
-    cached = getattr(sim, "_observed", None)
-    if cached is not None and cached["at"] == sim.step_count:
-        return cached
-    sim._observed = dict(engine_view(sim.engine), at=sim.step_count)
-    return sim._observed
 
 
 def open_writers(sim):
@@ -210,14 +233,14 @@ def open_writers(sim):
     for b, path in enumerate(sim.outputs):
         if path is None or sim.writers[b] is not None:
             continue
-        if sim._resume_rows is not None:
+        if sim.resume_rows is not None:
             if b in sim.failures:
                 continue   # stays marked failed, with its reason
-            sim.writers[b] = RunWriter.reopen(path, sim._resume_rows[b])
+            sim.writers[b] = RunWriter.reopen(path, sim.resume_rows[b])
             continue
         cfg = sim.configs[b]
         sim.writers[b] = RunWriter(
             path, cfg.to_toml(), cfg.system.seed, sim.states[b]["diameter"],
             sim.states[b]["mass"],
             attrs=dict(time_step=sim.dt, shear_rate=sim.derived[b].shear_rate))
-    sim._resume_rows = None
+    sim.resume_rows = None

@@ -47,7 +47,6 @@ from .observables import INSTANT
 from .operations import DZ_BINS, Track, default_operations  # noqa: F401 (DZ_BINS: API)
 from .preparation import initial_state
 from .runfile import RunFileError
-from .swim import for_run as swim_windows
 
 SUMMARY_KEYS = (
     "inertial_number", "activity", "mu", "phi", "coordination", "sliding_fraction",
@@ -101,8 +100,9 @@ class Simulation:
         self.writers = [None] * len(configs)
         self.outputs: list[str | None] = [None] * len(configs)
         self.checkpoint_path: Path | None = None
-        self._prep_done = 0                  # preparation steps taken
-        self._resume_rows = None             # per system: run-file rows at the checkpoint
+        self.preparation_steps_done = 0      # preparation steps taken
+        self.resume_rows = None              # per system: run-file rows at the checkpoint
+        self._view = None                    # the engine's fields at one step
         self._signal = None
 
     def _load_all(self):
@@ -122,16 +122,16 @@ class Simulation:
         steps = int(math.ceil(duration / self.dt))
         bar = _bar(progress, steps, "compress")
         if bar is not None:
-            bar.update(self._prep_done)
+            bar.update(self.preparation_steps_done)
         chunk = 256
-        while self._prep_done < steps:
-            n = min(chunk, steps - self._prep_done)
+        while self.preparation_steps_done < steps:
+            n = min(chunk, steps - self.preparation_steps_done)
             self.engine.advance(n)
-            self._prep_done += n
+            self.preparation_steps_done += n
             if bar is not None:
                 bar.update(n)
             self.check_health(stage="preparation")
-            if self._prep_done < steps:
+            if self.preparation_steps_done < steps:
                 self._checkpoint_due()
         if bar is not None:
             bar.close()
@@ -164,7 +164,7 @@ class Simulation:
         e.reset_accumulators()
         self.started = True
         self.step_count = 0
-        self._observed = None
+        self._view = None
 
     def set_flow(self, system: int, inertial_number: float | None = None,
                  activity: float | None = None):
@@ -183,19 +183,11 @@ class Simulation:
                                baro_coef=_barostat_coefficient(cfg, d))
 
     # ------------------------------------------------------------------ running
-    def _make_tracks(self, strain):
-        tracks = []
-        for cfg, d in zip(self.configs, self.derived):
-            per_strain = 1.0 / (d.shear_rate * self.dt)  # steps per unit strain
-            r = cfg.run
-            tracks.append(Track(
-                total_steps=int(math.ceil((strain or r.strain) * per_strain)),
-                obs_every=max(1, round(r.observable_interval * per_strain)),
-                frame_every=max(1, round(r.frame_interval * per_strain)),
-                kymo_every=max(1, round(r.kymograph_interval * per_strain)),
-                swim=swim_windows(r),
-            ))
-        return tracks
+    def make_tracks(self, strain=None) -> list[Track]:
+        """Each system's :class:`~activegran.operations.Track` for a shear of ``strain``
+        (default ``run.strain``)."""
+        return [operations.track_for(cfg, d.shear_rate * self.dt, strain)
+                for cfg, d in zip(self.configs, self.derived)]
 
     def run(self, strain: float | None = None, outputs=None, progress: bool = False,
             callback=None, checkpoint=None, checkpoint_every: float = 300.0) -> list[dict | None]:
@@ -224,12 +216,12 @@ class Simulation:
                     self.prepare(progress=progress)
                 for b, w in enumerate(self.writers):
                     if w is not None:
-                        w.f["parameters"].attrs.update(
+                        w.set_parameters(
                             preparation_area_fraction=float(self.preparation_result["area_fraction"][b]),
                             preparation_coordination=float(self.preparation_result["coordination"][b]))
                 if not self.started:
                     self.start_shear()
-                    self.tracks = self._make_tracks(strain)
+                    self.tracks = self.make_tracks(strain)
                     self.operations = [default_operations(t) for t in self.tracks]
                     for b, why in self.failures.items():   # failed in the preparation
                         self.tracks[b].done, self.tracks[b].failed = True, why
@@ -276,7 +268,7 @@ class Simulation:
         if signum is not None:
             name = signal.Signals(signum).name
             where = (f"step {self.step_count} of the shear" if self.started
-                     else f"step {self._prep_done} of the preparation")
+                     else f"step {self.preparation_steps_done} of the preparation")
             if path is None:
                 raise Interrupted(f"{name}: stopped at {where} (no checkpoint was asked for)",
                                   signum)
@@ -321,8 +313,9 @@ class Simulation:
         if n == 0:
             for b in range(self.systems):
                 if not tracks[b].failed:
-                    self.operations[b][0].act(self, b, record=False)   # the sampler's start
-                    self.operations[b][1].act(self, b)                 # the first frame
+                    for op in self.operations[b]:
+                        if hasattr(op, "begin"):
+                            op.begin(self, b)
         while n < longest and not all(t.done for t in tracks):
             nxt = longest
             for t, ops in zip(tracks, self.operations):
@@ -357,6 +350,13 @@ class Simulation:
         if bar is not None:
             bar.close()
         self.wall_time = _time.perf_counter() - t0
+
+    def view(self) -> dict:
+        """The engine's fields at the present step (:func:`activegran.operations.engine_view`),
+        copied once a step however many operations read them."""
+        if self._view is None or self._view["at"] != self.step_count:
+            self._view = dict(operations.engine_view(self.engine), at=self.step_count)
+        return self._view
 
     def frame(self, b: int = 0, fields: dict | None = None) -> Frame:
         """The present state of system b as a plain-numpy :class:`Frame`; ``fields``: the

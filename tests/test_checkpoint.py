@@ -72,7 +72,7 @@ def test_signal_checkpoint_resume_is_bit_identical(reference, tmp_path, stop_at)
     outs = [str(tmp_path / "a.h5"), str(tmp_path / "b.h5")]
     ckpt = tmp_path / "batch.ckpt"
     sim = Simulation([small(), small(**{"flow.activity": 0.0, "system.seed": 3})])
-    total = sim._make_tracks(None)[0].total_steps
+    total = sim.make_tracks()[0].total_steps
     with pytest.raises(Interrupted, match="checkpoint"):
         sim.run(outputs=outs, checkpoint=ckpt, checkpoint_every=1e9,
                 callback=_signal_at(int(stop_at * total)))
@@ -216,3 +216,43 @@ def test_a_field_added_later_resumes_older_checkpoints_with_its_default(tmp_path
         f.attrs["schema"] = 3
     with pytest.raises(io.RunFileError, match="schema 3; this activegran resumes schemas 1 to 2"):
         Simulation.from_checkpoint(ckpt)
+
+
+def test_an_operation_of_ones_own_is_appended_again_after_a_resume(tmp_path):
+    """operations are found by what they are, not by their place: an operation appended in
+    front of the defaults acts at its trigger, the defaults still sample; after a resume (which
+    makes only the defaults) the same operation appended again goes on where it stopped."""
+    from activegran.operations import Periodic, Sampler
+
+    class Count:
+        def __init__(self, every):
+            self.trigger, self.at_end, self.steps = Periodic(every), False, []
+
+        def act(self, sim, b):
+            self.steps.append(sim.step_count)
+
+    count = Count(7)
+    ckpt = tmp_path / "c.ckpt"
+
+    def first(sim, step):
+        if count not in sim.operations[0]:
+            sim.operations[0].insert(0, count)
+            first.at = step
+        if step >= first.at + 50 and not ckpt.exists():
+            sim.save_checkpoint(ckpt)
+            raise RuntimeError("stop here")
+
+    sim = Simulation(small(**{"run.strain": 0.1}))
+    with pytest.raises(RuntimeError, match="stop here"):
+        sim.run(callback=first)
+    stopped = sim.step_count
+    assert count.steps and all(s % 7 == 0 for s in count.steps)
+    resumed = Simulation.from_checkpoint(ckpt)
+    assert [type(op).__name__ for op in resumed.operations[0]] == [
+        "Sampler", "FrameWriter", "KymographWriter"]
+    resumed.operations[0].append(count)
+    resumed.run()
+    after = [s for s in count.steps if s > stopped]
+    assert after and after[0] == (stopped // 7 + 1) * 7
+    assert any(isinstance(op, Sampler) for op in resumed.operations[0])
+    assert len(resumed.tracks[0].samples) > len(sim.tracks[0].samples)

@@ -468,7 +468,7 @@ def test_a_checkpointed_group_continues_whole_when_the_sweep_plans_otherwise(
     ckpt = sweep.group_checkpoint(points, [p.id for p in pair])
 
     def stop(sim, step):   # as SIGTERM does, after a third of the shear
-        if step > 0.3 * sim._make_tracks(None)[0].total_steps:
+        if step > 0.3 * sim.make_tracks()[0].total_steps:
             sim.save_checkpoint(ckpt)
             raise Interrupted("stopped")
 

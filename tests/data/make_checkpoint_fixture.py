@@ -20,7 +20,7 @@ OVERRIDES = {"system.particles": 40, "preparation.duration": 2.0, "run.strain": 
 def main():
     path = HERE / "checkpoint_v1.ckpt"
     sim = Simulation(config.load(overrides=OVERRIDES))
-    total = sim._make_tracks(None)[0].total_steps
+    total = sim.make_tracks()[0].total_steps
 
     def stop(s, step):
         if step >= total // 3:
