@@ -73,9 +73,10 @@ def init(arch: str = "cpu", threads: int | None = None, debug: bool = False,
     if os.environ.get("ACTIVEGRAN_CACHE_DIR"):
         kwargs["offline_cache_file_path"] = os.environ["ACTIVEGRAN_CACHE_DIR"]
     # ACTIVEGRAN_QUICK_COMPILE=1 skips Taichi's own IR optimisation passes (LLVM still
-    # optimises): kernels compile about 3x faster and run 5-10 % slower, with the
-    # same numbers (IEEE arithmetic either way).  The test suite sets it (tests/conftest.py:
-    # compilation is most of its time); runs, sweeps and benchmarks leave it off.
+    # optimises): kernels compile faster and run a little slower, with the same numbers
+    # (IEEE arithmetic either way; docs/performance.md, "Compilation").  The test suite sets
+    # it (tests/conftest.py: compilation is most of its time); runs, sweeps and benchmarks
+    # leave it off.
     if os.environ.get("ACTIVEGRAN_QUICK_COMPILE", "0") not in ("", "0"):
         kwargs["advanced_optimization"] = False
     if arch == "cpu":

@@ -1,6 +1,6 @@
 """Barostat, locostat and the active force's onset (docs/model.md sections 4, 4b).
 
-Each rule is a ``ti.func`` that the engine's phase 1 calls once per system and step, with a
+Each rule is a ``ti.func`` that the engine's box phase calls once per system and step, with a
 numpy twin of the same arithmetic (``*_np``) for tests and for reading a run by hand.
 """
 

@@ -140,7 +140,7 @@ class Engine(Phases):
         """``steps`` velocity-Verlet steps of every running system.
 
         ``parallel == "systems"``: launches of up to :data:`STEPS_PER_LAUNCH` steps, whose
-        one parallel loop hands each thread whole systems to step on their own (phases 1-7 of
+        one parallel loop hands each thread whole systems to step on their own (every phase of
         one system, serially, for every step): no thread hand-off between phases and one
         launch for many steps.  ``"grains"``: on the CPU launches of as many steps, the
         threads taking each phase together (:meth:`_advance_together`); on CUDA one launch a
@@ -171,7 +171,7 @@ class Engine(Phases):
             steps -= n
 
     def step(self):
-        """One velocity-Verlet step of every running system (phases 1-7)."""
+        """One velocity-Verlet step of every running system."""
         self.advance(1)
 
     def set_system(self, b: int, **kw):

@@ -1,5 +1,5 @@
-"""Phases 5 and 6 of a step: the Verlet rows of the grains whose system rebuilds its lists
-(phase 5), then the forces on each grain from its listed pairs (the law of
+"""The list-build and force phases of a step: the Verlet rows of the grains whose system
+rebuilds its lists, then the forces on each grain from its listed pairs (the law of
 :mod:`activegran.contact`), the active force, the second half kick and the per-block partial
 sums of stress, contacts, momentum and kinetic stress.
 
@@ -24,7 +24,8 @@ from .contact import arm_share, law_from, pair_force, touching
 
 
 class ForcePhase:
-    """Phases 5 and 6 of :class:`activegran.phases.Phases` (a mixin on its fields)."""
+    """The list-build and force phases of :class:`activegran.phases.Phases` (a mixin on its
+    fields)."""
 
     @ti.func
     def _velocities(self, b, i, advance: ti.template()):
@@ -74,19 +75,19 @@ class ForcePhase:
 
     @ti.func
     def _store_partials(self, b, blk, acc, ovl):
-        """Block blk's partial sums and its largest overlap (totalled in phase 7)."""
+        """Block blk's partial sums and its largest overlap (totalled by the totals phase)."""
         for q in ti.static(range(self.nraw)):
             self.partial[b, blk, q] = acc[q]
         self.partial_overlap[b, blk] = ovl
 
     @ti.func
     def _forces(self, b, blk, advance: ti.template()):
-        """Phases 5 and 6 of block blk of system b: the block's Verlet rows where the system
+        """The list build and forces of block blk of system b: the block's Verlet rows where the system
         rebuilds (:meth:`NeighbourList.build`), then forces from both sides of each pair and
         :meth:`_finish`.  ``advance``: a real step (history grows by v_t dt, velocities are
         kicked); otherwise forces at the present state only.  A grain's row is built, and
         read, by the block that holds the grain only; the force loop reads the partners'
-        wrapped positions and velocities (phase 4), no other row."""
+        wrapped positions and velocities (the bin phase), no other row."""
         for i in range(blk * self.BS, ti.min((blk + 1) * self.BS, self.N)):
             self.neighbours.build(b, i)
         if self.running[b]:
@@ -134,7 +135,7 @@ class ForcePhase:
 
     @ti.func
     def _forces_once(self, b):
-        """Phases 5 and 6 of a real step of system b on one thread: every row where the system
+        """The list build and forces of a real step of system b on one thread: every row where the system
         rebuilds, the rows' mirror slots where they are not known
         (:meth:`NeighbourList.mirror`), then each pair once from its lower grain, its terms
         added to both grains' sums in the order of each grain's row.  A grain's sums are
@@ -227,7 +228,7 @@ class ForcePhase:
         if z > 0:
             zeta = sl / z
         self.delta_z[b, i] = 3.0 + zeta - z
-        # non-affine-frame velocity w = u - gamma_dot y x (v_cm removed in phase 7)
+        # non-affine-frame velocity w = u - gamma_dot y x (v_cm removed by the totals phase)
         w = ti.cast(self.u[b, i], f64)
         w[0] -= self.shear_rate[b] * ri[1]
         m, sd = ti.cast(mi, f64), ti.cast(s, f64)

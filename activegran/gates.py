@@ -27,9 +27,8 @@ import taichi as ti
 SYNC_SPARE, SYNC_ARRIVED, SYNC_RELEASED, SYNC_SLOTS = 0, 16, 32, 48
 
 # the fewest grains a task of a "grains" launch on the CPU takes (Engine._advance_together):
-# below it the gates cost more than a thread gains (measured on 2 threads, B = 1, against one
-# thread stepping the system alone: N = 300, 150 grains a task, 0.7x; N = 500, 1.1x; N = 1000,
-# 1.3x, before the phases' plain stores made it 1.7x; docs/performance.md)
+# below it the gates cost more than a thread gains (docs/performance.md, "How the threads
+# share the work")
 GATE_SHARE = 400
 
 
@@ -93,8 +92,8 @@ class Gates:
         lines, the waiting tasks reading only the second."""
         if ti.atomic_add(self.sync[SYNC_ARRIVED], 1) == (passed + 1) * self.tasks - 1:
             if ti.static(serial == "box"):
-                # the totals of every system, then the box of every system (in one loop
-                # body fast math, since turned off, had fused the two in registers)
+                # the totals of every system, then the box of every system: two loops, so
+                # that each box reads its system's totals from memory
                 for b in range(self.B):
                     self._totals(b)
                 for b in range(self.B):

@@ -3,7 +3,7 @@
 
 One :class:`NeighbourList` serves the B systems of an :class:`~activegran.engine.Engine`
 (it reads the engine's positions, diameters and boxes).  Its phases, called from the
-engine's step (engine phases 3-5):
+engine's step (its decide, bin and list-build phases):
 
 * :meth:`decide` (per system): rebuild when the skin may be used up: the largest non-affine
   displacement since the last build, plus the strain and the box rescaling acting over the
@@ -127,7 +127,7 @@ class NeighbourList:
 
     @ti.func
     def decide(self, b, force_rebuild: ti.template()):
-        """Engine phase 3 of system b: skin criterion, offset wrap, grid shape, bin reset."""
+        """The engine's decide phase of system b: skin criterion, offset wrap, grid shape, bin reset."""
         e = self.e
         self.need_rebuild[b] = 0
         if e.running[b]:
@@ -172,7 +172,7 @@ class NeighbourList:
 
     @ti.func
     def bin(self, b, i):
-        """Engine phase 4 of grain i: wrap (the Lees-Edwards jump), then its cell (slot order
+        """The engine's bin phase of grain i: wrap (the Lees-Edwards jump), then its cell (slot order
         is irrelevant: lists get sorted)."""
         e = self.e
         if self.need_rebuild[b]:
@@ -273,7 +273,7 @@ class NeighbourList:
 
     @ti.func
     def build(self, b, i):
-        """Engine phase 5 of grain i: its Verlet list from the cells, history carried over."""
+        """The engine's list build of grain i: its Verlet list from the cells, history carried over."""
         e = self.e
         if self.need_rebuild[b]:
             old_n = self.nb_n[b, i]

@@ -13,7 +13,7 @@ import numpy as np
 
 from . import stats
 
-# Instantaneous per-system observables the engine computes every step (engine phase 7).
+# Instantaneous per-system observables the engine computes every step (its totals phase).
 INSTANT = (
     "sigma_xx",
     "sigma_xy",

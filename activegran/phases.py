@@ -1,8 +1,9 @@
 """The grain and system state of an engine and the phases of one velocity-Verlet step.
 
 The step's order is in :mod:`activegran.engine`; here each phase is a ``ti.func`` on one
-system (per-system phases 1, 7) or one grain / block of grains (phases 2, 6), with the
-neighbour-list phases 3-5 in :mod:`activegran.neighbours`, the pair law in
+system (the per-system box and totals) or one grain / block of grains (drift, forces), with
+the neighbour-list phases (decide, bin, list build) in :mod:`activegran.neighbours`, the pair
+law in
 :mod:`activegran.contact` and the barostat, locostat and onset rules in
 :mod:`activegran.control`.
 """
@@ -23,7 +24,7 @@ from .observables import INSTANT
 _Q = {name: k for k, name in enumerate(INSTANT)}
 NQ = len(INSTANT)
 Q = SimpleNamespace(**_Q)  # Q.sigma_xx: column of that observable
-# raw partial sums per block (phase 6)
+# raw partial sums per block (written by the force phase)
 _RAW = ("s_xx", "s_xy", "s_yx", "s_yy", "contacts", "sliding", "p_x", "p_y",
         "k_xx", "k_xy", "k_yy", "k_rot",
         # sum_i e_i^a r_i^b, unwrapped r_i (a_) and its displacement since the shear began (w_)
@@ -32,8 +33,9 @@ _R = {name: k for k, name in enumerate(_RAW)}
 NRAW = len(_RAW)
 R = SimpleNamespace(**_R)
 
-# grains a force block (phase 6) on the CPU: measured in one process against blocks of 1, 3,
-# 16, 256 and 1000 grains (docs/performance.md): 10-17 % faster than the 1-3 of before
+# grains a force block on the CPU: enough grains that a block's partial sums are written
+# rarely, few enough that the threads share a system evenly (docs/performance.md, "Force
+# blocks of 64 grains")
 CPU_BLOCK = 64
 
 MODE_COMPRESS = 0  # isotropic pressure control, no shear, no activity (docs/model.md 4b)
@@ -86,7 +88,7 @@ class Phases(ForcePhase, Gates):
         block_size = params.block_size
         if block_size is None:
             # on the CPU, blocks of CPU_BLOCK grains whatever the batch: few partial sums to
-            # write and add (phase 7), and the same sums in both parallel modes
+            # write and add (the totals phase), and the same sums in both parallel modes
             block_size = CPU_BLOCK if backend.current_arch() == "cpu" else 32
         self.BS = int(block_size)
         self.NB = (N + self.BS - 1) // self.BS
@@ -145,7 +147,7 @@ class Phases(ForcePhase, Gates):
         self.contacts = ti.field(i32, shape=(B, N))           # Z_i
         self.sliding = ti.field(i32, shape=(B, N))            # sliding contacts of i
         self.delta_z = ti.field(real, shape=(B, N))           # 3 + zeta_i - Z_i
-        self.pair_stress = ti.Vector.field(4, real, shape=(B, N))   # scratch of phase 6
+        self.pair_stress = ti.Vector.field(4, real, shape=(B, N))   # scratch of the force phase
         # unwrapped position x + n_x a_1 + n_y a_2 on the image lattice a_1 = (L_x, 0),
         # a_2 = (D, L_y) that moves with the flow (D: the offset, unwrapped): the image
         # counts (n_x, n_y), and the unwrapped position when the shear began
@@ -288,7 +290,7 @@ class Phases(ForcePhase, Gates):
 
     @ti.func
     def _box(self, b):
-        """Phase 1 of system b: locostat, barostat, box, clocks, active-force amplitude."""
+        """The box phase of system b: locostat, barostat, box, clocks, active-force amplitude."""
         if self.running[b]:
             dt = self.time_step[None]
             rate = self.shear_rate[b]
@@ -325,7 +327,7 @@ class Phases(ForcePhase, Gates):
             self.ly[b] = self.ly[b] * sy
             self.offset[b] = self.offset[b] * sx
             if self.mode[b] == MODE_SHEAR:
-                # not wrapped here: the stored pair images (phase 5) assume the offset
+                # not wrapped here: the stored pair images (the list build) assume the offset
                 # moves continuously between two builds; it is wrapped at the build
                 self.offset[b] = self.offset[b] + rate * self.ly[b] * dt
                 self.strain[b] = self.strain[b] + rate * dt
@@ -338,11 +340,11 @@ class Phases(ForcePhase, Gates):
 
     @ti.func
     def _drift(self, b, i):
-        """Phase 2 of grain i of system b: half kick, drift, affine rescale with the box.
+        """The drift phase of grain i of system b: half kick, drift, affine rescale with the box.
 
         Positions are not wrapped here: between two neighbour builds a grain may leave the
-        cell, and each listed pair keeps the image it had at the build (phase 5).  The
-        wrap, with its Lees-Edwards velocity jump, happens at the next build (phase 4).
+        cell, and each listed pair keeps the image it had at the build.  The
+        wrap, with its Lees-Edwards velocity jump, happens at the next build (the bin phase).
         """
         if self.running[b]:
             real = self.real
@@ -353,7 +355,7 @@ class Phases(ForcePhase, Gates):
                  + 0.5 * dt * self.force[b, i] * inv_m)
             w = self.omega[b, i] + 0.5 * dt * self.torque[b, i] / self.inertia[b, i]
             p = self.x[b, i] + dt * u - self.loco_x[b]
-            # non-affine displacement since the last build (affine part: phase 3)
+            # non-affine displacement since the last build (affine part: the decide phase)
             na = u
             na[0] -= ti.cast(self.shear_rate[b] * self.x[b, i][1], real)
             self.neighbours.moved(b, i, self.neighbours.disp[b, i] + dt * na)
@@ -367,7 +369,7 @@ class Phases(ForcePhase, Gates):
 
     @ti.func
     def _totals(self, b):
-        """Phase 7 of system b: fixed-order totals -> instantaneous observables."""
+        """The totals phase of system b: fixed-order totals -> instantaneous observables."""
         if self.running[b]:
             raw = ti.Vector.zero(ti.f64, NRAW)
             ovl = self.max_overlap[b]

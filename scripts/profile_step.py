@@ -9,9 +9,9 @@ sheared steps).  ``step_grains`` is one step as engine.parallel = "grains" runs 
 launch, each phase a parallel loop over every grain), ``step_systems`` one step of a 16-step
 launch as "systems" runs it (each thread steps whole systems).  Each phase (of "grains") runs
 repeatedly from a snapshot of that state, as its own kernel launch; ``empty (parallel)`` and
-``empty (serial)`` are kernels with one trivial loop, the launch cost to subtract.  Phases
-3 and 4, and the list part of "forces" (phase 5), run every step but only do work in a system
-that rebuilds its lists (about every 250 steps here).
+``empty (serial)`` are kernels with one trivial loop, the launch cost to subtract.  The
+phases "decide" and "bin", and the list part of "forces", run every step but only do work in
+a system that rebuilds its lists (about every 250 steps here).
 
 ``--wake`` times one parallel loop of adjustable work with 1 and 2 threads (separate processes):
 on a machine whose idle cores wake slowly, the second thread joins late and short loops gain
