@@ -263,6 +263,29 @@ def simulation_state(sim) -> dict:
                 engine=sim.engine.snapshot(), tracks=arrays if sim.tracks else [{}] * sim.systems)
 
 
+def load_simulation(cls, path, threads=None):
+    """A ``cls`` (:class:`~activegran.simulation.Simulation`) made from the checkpoint
+    ``path``: its configs, the engine restored, the host state and the default operations."""
+    import tomllib
+
+    from .config import from_dict
+    from .operations import default_operations
+
+    state = read(path)
+    try:
+        configs = [from_dict(tomllib.loads(t)) for t in state["configs"]]
+    except ValueError as exc:  # TOMLDecodeError or ConfigError
+        raise RunFileError(f"{path}: its config is not valid here ({exc})") from None
+    sim = cls(configs, threads=threads)
+    try:
+        sim.engine.restore(engine_state(state, sim.engine.fields()))
+    except ValueError as exc:
+        raise RunFileError(f"{path}: {exc}") from None
+    restore_simulation(sim, state)
+    sim.operations = [default_operations(t) for t in sim.tracks]
+    return sim
+
+
 def restore_simulation(sim, state: dict):
     """Put the host side of :func:`simulation_state` back into ``sim`` (whose engine has
     been restored already)."""

@@ -83,6 +83,8 @@ class BarostatSection:
     modulus: float = _p(10.0, lo=0.0, lo_open=True, doc="K [P], effective modulus")
     relaxation_strain: float = _p(0.032, lo=0.0, lo_open=True, doc="T_b * gamma_dot")
     stress: str = _p("contact", choices=("contact", "total"), doc="stress held: contact or +kinetic")
+    area_fraction: float = _p(0.0, lo=0.0, hi=0.9, doc="enabled = false: the cell's area "
+                              "fraction in the shear (0: as prepared)")
 
 
 @dataclass(frozen=True)
@@ -237,6 +239,10 @@ def _cross_checks(cfg: Config):
         raise ConfigError(
             f"system.diameter_max = {s.diameter_max} is below system.diameter_min = {s.diameter_min}"
         )
+    if cfg.barostat.area_fraction > 0 and cfg.barostat.enabled:
+        raise ConfigError(
+            f"barostat.area_fraction = {cfg.barostat.area_fraction} fixes the cell's area: it "
+            "needs barostat.enabled = false (a constant-volume run)")
     if cfg.run.transient_strain >= cfg.run.strain:
         raise ConfigError(
             f"run.transient_strain = {cfg.run.transient_strain} must be below run.strain = "

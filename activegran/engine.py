@@ -304,6 +304,16 @@ class Engine(Phases):
             self.u[b, i][0] += ti.cast(rate * self.x[b, i][1], self.real)
 
     @ti.kernel
+    def rescale_cell(self, b: ti.i32, factor: ti.f64):
+        """Every length of system b times ``factor`` about the cell's centre, affinely: the
+        positions and the box (velocities and spins kept; the lists rebuilt by the next
+        :meth:`refresh`)."""
+        for i in range(self.N):
+            self.x[b, i] = self.x[b, i] * factor
+        self.lx[b] = self.lx[b] * factor
+        self.ly[b] = self.ly[b] * factor
+
+    @ti.kernel
     def start_clock(self, b: ti.i32):
         self.strain[b] = 0.0
         self.time[b] = 0.0

@@ -117,3 +117,33 @@ def initial_state(cfg, seed: int | None = None) -> dict:
         inertia=inertia,
         box=(lx, ly),
     )
+
+
+SQUEEZE_STEP = 0.01    # the largest affine step in length towards barostat.area_fraction
+SQUEEZE_RELAX = 10.0   # collision times at a fixed box after each step
+
+
+def to_area_fractions(engine, configs, check):
+    """Constant-volume systems (``barostat.area_fraction`` > 0, docs/model.md 4): from the
+    prepared packing to that area fraction in affine steps of at most :data:`SQUEEZE_STEP` in
+    length, each followed by :data:`SQUEEZE_RELAX` collision times at a fixed box (the
+    isotropic mode with its barostat off), so that the overlaps a squeeze makes relax before
+    the next; ``check()`` after each (the Simulation's health check)."""
+    e = engine
+    phi = e.area_grains.to_numpy() / (e.lx.to_numpy() * e.ly.to_numpy())
+    factors = [math.sqrt(float(p) / c.barostat.area_fraction)
+               if c.barostat.area_fraction > 0 else 1.0 for p, c in zip(phi, configs)]
+    if all(f == 1.0 for f in factors):
+        return
+    parts = max(math.ceil(abs(math.log(f)) / -math.log1p(-SQUEEZE_STEP)) for f in factors)
+    relax = math.ceil(SQUEEZE_RELAX / configs[0].run.time_step_fraction)
+    for b, f in enumerate(factors):
+        if f != 1.0:
+            e.set_system(b, baro_coef=0.0)
+    for _ in range(parts):
+        for b, f in enumerate(factors):
+            if f != 1.0:
+                e.rescale_cell(b, f ** (1.0 / parts))
+        e.refresh()     # the lists of the rescaled cells
+        e.advance(relax)
+        check()

@@ -32,20 +32,19 @@ import contextlib
 import math
 import signal
 import time as _time
-import tomllib
 from pathlib import Path
 
 import numpy as np
 
 from . import backend, checkpoint, geometry, health, observables, operations, pool, units
 from .checkpoint import signals_noted
-from .config import Config, check_batch, from_dict
+from .config import Config, check_batch
 from .engine import MODE_COMPRESS, MODE_SHEAR, EngineParameters, load
 from .errors import Interrupted, SimulationError, one_line  # noqa: F401 (API)
 from .frame import Box, Frame
 from .observables import INSTANT
 from .operations import DZ_BINS, Track, default_operations  # noqa: F401 (DZ_BINS: API)
-from .preparation import initial_state
+from .preparation import initial_state, to_area_fractions
 from .runfile import RunFileError
 
 SUMMARY_KEYS = (
@@ -150,6 +149,7 @@ class Simulation:
     def start_shear(self):
         """Onset (docs/model.md 4, 4b): affine profile, clocks at zero, barostat on L_y, activity on."""
         e = self.engine
+        to_area_fractions(e, self.configs, lambda: self.check_health(stage="preparation"))
         for b, (cfg, d) in enumerate(zip(self.configs, self.derived)):
             e.add_affine_profile(b, d.shear_rate)
             e.start_clock(b)
@@ -221,6 +221,7 @@ class Simulation:
                             preparation_coordination=float(self.preparation_result["coordination"][b]))
                 if not self.started:
                     self.start_shear()
+                if not self.tracks:    # (a resumed shear has its tracks)
                     self.tracks = self.make_tracks(strain)
                     self.operations = [default_operations(t) for t in self.tracks]
                     for b, why in self.failures.items():   # failed in the preparation
@@ -285,19 +286,7 @@ class Simulation:
     def from_checkpoint(cls, path, threads: int | None = None) -> Simulation:
         """The Simulation saved in ``path``; ``run(checkpoint=path)`` continues it bit for bit
         (into the run files it was writing, cut back to the checkpoint)."""
-        state = checkpoint.read(path)
-        try:
-            configs = [from_dict(tomllib.loads(t)) for t in state["configs"]]
-        except ValueError as exc:  # TOMLDecodeError or ConfigError
-            raise checkpoint.RunFileError(f"{path}: its config is not valid here ({exc})") from None
-        sim = cls(configs, threads=threads)
-        try:
-            sim.engine.restore(checkpoint.engine_state(state, sim.engine.fields()))
-        except ValueError as exc:
-            raise checkpoint.RunFileError(f"{path}: {exc}") from None
-        checkpoint.restore_simulation(sim, state)
-        sim.operations = [default_operations(t) for t in sim.tracks]
-        return sim
+        return checkpoint.load_simulation(cls, path, threads)
 
     def _loop(self, progress, callback):
         e = self.engine

@@ -240,3 +240,31 @@ def test_system_aspect_sets_the_cell_and_the_compression_keeps_it():
     assert np.all(prepared["area_fraction"] > 0.6)
     out = sim.run()
     assert all(np.isfinite(s["mu"]) and s["phi"] > 0.5 for s in out)
+
+
+def test_constant_volume_at_a_chosen_area_fraction():
+    """barostat.enabled = false with barostat.area_fraction: the prepared packing is rescaled
+    affinely to that area fraction at the shear's start (aspect kept) and the box stays; below
+    and above the prepared one, in one batch; without enabled = false it is refused."""
+    over = {"preparation.duration": 4.0, "run.strain": 0.1, "run.transient_strain": 0.02,
+            "barostat.enabled": False, "flow.inertial_number": 0.05, "flow.activity": 0.5}
+    cfgs = [small(**over, **{"barostat.area_fraction": phi}) for phi in (0.60, 0.80)]
+    sim = Simulation(cfgs)
+    prepared = sim.prepare()["area_fraction"]
+    assert np.all((prepared > 0.60) & (prepared < 0.80))
+    before = sim.engine.lx.to_numpy() / sim.engine.ly.to_numpy()
+    x0 = sim.engine.x.to_numpy()
+    sim.start_shear()
+    e = sim.engine
+    lx, ly = e.lx.to_numpy(), e.ly.to_numpy()
+    phi = e.area_grains.to_numpy() / (lx * ly)
+    np.testing.assert_allclose(phi, [0.60, 0.80], rtol=1e-12)
+    np.testing.assert_allclose(lx / ly, before, rtol=1e-12)
+    assert np.abs(e.x.to_numpy() - x0).max() > 0.1          # moved with the cell
+    assert np.all(np.isfinite(e.x.to_numpy()))
+    out = sim.run()
+    np.testing.assert_allclose([s["phi"] for s in out], [0.60, 0.80], rtol=1e-12)
+    assert out[1]["sigma_yy"] > out[0]["sigma_yy"]        # denser: a larger pressure
+    np.testing.assert_array_equal(sim.engine.lx.to_numpy(), lx)
+    with pytest.raises(config.ConfigError, match="needs barostat.enabled = false"):
+        small(**{"barostat.area_fraction": 0.8})
