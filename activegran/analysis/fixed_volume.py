@@ -1,0 +1,192 @@
+"""The constant-volume campaign (``barostat.enabled = false`` at chosen area fractions,
+docs/model.md 4 and 7): the fluidity ``G(Gamma)`` at each ``phi``, its limit ``G_c(phi)`` as
+``Gamma -> 0`` and ``phi_t``, where ``G_c`` vanishes.
+
+At constant volume ``P`` is the unit of stress only, and ``Gamma = I / sqrt(A)`` and
+``G = sqrt(A) I / mu`` (``mu = tau / P``) are those of the run whatever pressure it builds:
+``G = gamma_dot sqrt(F rho d) / tau``.  A fluid has ``tau ~ gamma_dot`` as ``gamma_dot -> 0``
+and a finite ``G_c``; a solid a yield stress, so ``G ~ Gamma -> 0``.  Pure numpy: no Taichi
+here.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from activegran.analysis.fitting import FitResult, fit_line
+from activegran.analysis.tables import Table, column
+
+PHI_DECIMALS = 4        # area fractions that round alike are one volume
+LOW_GAMMA_POINTS = 3    # the smallest Gamma of a volume that G_c is fitted through
+
+
+@dataclass(frozen=True)
+class Fluidity:
+    """Per volume (``phi``, ascending) the points of ``G(Gamma)``: ``gamma``, ``g``,
+    ``g_err`` (seeds averaged, their errors combined), ``seeds`` per point."""
+
+    phi: np.ndarray
+    gamma: list[np.ndarray]
+    g: list[np.ndarray]
+    g_err: list[np.ndarray]
+    seeds: list[np.ndarray]
+
+
+def fluidity(table: Table) -> Fluidity:
+    """``G = sqrt(A) I / mu`` and ``Gamma = I / sqrt(A)`` of every row (the area fraction
+    from ``phi``: at constant volume the configured one), grouped by volume and ``Gamma``:
+    the seeds' mean, its error ``sqrt(sum e^2) / n`` with ``e = G mu_err / mu``.  A row whose
+    ``mu`` is not positive has no finite ``G`` and is left out."""
+    inertial, activity = column(table, "inertial_number"), column(table, "activity")
+    mu, mu_err = column(table, "mu"), column(table, "mu_err")
+    phi = np.round(column(table, "phi"), PHI_DECIMALS)
+    ok = (mu > 0) & (activity > 0) & np.isfinite(phi)
+    gamma = np.where(ok, inertial / np.sqrt(np.where(activity > 0, activity, 1.0)), np.nan)
+    g = np.where(ok, np.sqrt(np.abs(activity)) * inertial / np.where(ok, mu, 1.0), np.nan)
+    g_err = np.abs(g) * mu_err / np.where(ok, mu, 1.0)
+    volumes = np.unique(phi[ok])
+    out = Fluidity(phi=volumes, gamma=[], g=[], g_err=[], seeds=[])
+    for v in volumes:
+        here = ok & (phi == v)
+        keys = np.unique(np.round(gamma[here], 10))
+        rows = [here & (np.round(gamma, 10) == k) for k in keys]
+        out.gamma.append(keys)
+        out.g.append(np.array([g[r].mean() for r in rows]))
+        out.g_err.append(np.array([np.sqrt(np.sum(g_err[r] ** 2)) / r.sum() for r in rows]))
+        out.seeds.append(np.array([int(r.sum()) for r in rows]))
+    return out
+
+
+def critical_fluidity(gamma, g, g_err, points: int = LOW_GAMMA_POINTS) -> FitResult:
+    """``G_c``: the intercept of the weighted line ``G = G_c + s Gamma`` through the
+    ``points`` smallest ``Gamma`` (at least 2)."""
+    order = np.argsort(gamma)[:points]
+    fit = fit_line(np.asarray(gamma)[order], np.asarray(g)[order],
+                   np.asarray(g_err)[order], names=("g_c", "slope"))
+    return fit
+
+
+def transition(phi, g_c, g_c_err, resamples: int = 400, seed: int = 0) -> FitResult:
+    """``phi_t``: the hinge ``G_c = s (phi_t - phi)`` below ``phi_t`` and 0 above, fitted to
+    every volume by weighted least squares (``s`` in closed form for each ``phi_t`` of a fine
+    scan), its error half the central 68 % of a bootstrap over the volumes.  Not determined
+    when no ``G_c`` is above its error, or when the best hinge lies beyond the densest
+    volume (fluid at every one)."""
+    phi, g_c, g_c_err = (np.asarray(a, dtype=float) for a in (phi, g_c, g_c_err))
+    keep = np.isfinite(phi) & np.isfinite(g_c) & np.isfinite(g_c_err) & (g_c_err > 0)
+    phi, g_c, w = phi[keep], g_c[keep], 1.0 / g_c_err[keep] ** 2
+    names = ("slope", "root")
+    if not np.any(g_c > g_c_err[keep]):
+        return FitResult.failed(names, "no G_c above its error: solid at every area "
+                                "fraction", int(keep.sum()))
+    if phi.size < 3:
+        return FitResult.failed(names, f"G_c at {phi.size} area fraction(s): the hinge "
+                                "needs three", int(phi.size))
+    best = _hinge(phi, g_c, w)
+    if best[1] >= phi.max():
+        return FitResult.failed(names, f"G_c stays above zero up to phi = {phi.max():.4g}: "
+                                "phi_t is denser than the campaign", int(phi.size))
+    rng = np.random.default_rng(seed)
+    roots = []
+    for _ in range(resamples):
+        k = rng.integers(0, phi.size, phi.size)
+        if np.unique(phi[k]).size >= 3:
+            roots.append(_hinge(phi[k], g_c[k], w[k])[1])
+    lo, hi = np.percentile(roots, [16, 84]) if roots else (np.nan, np.nan)
+    slope, root, chi2 = best
+    return FitResult(params={"slope": slope, "root": root},
+                     errors={"slope": float("nan"), "root": float(0.5 * (hi - lo))},
+                     n_points=int(phi.size), chi2_red=chi2 / max(1, phi.size - 2),
+                     weighted=True)
+
+
+def _hinge(phi, g, w) -> tuple[float, float, float]:
+    """(s, phi_t, chi2) of the best hinge ``s max(phi_t - phi, 0)`` on a scan of ``phi_t``
+    from the sparsest volume to one range beyond the densest."""
+    lo, hi = phi.min(), phi.max()
+    scan = np.linspace(lo, hi + (hi - lo), 2001)
+    h = np.maximum(scan[:, None] - phi[None, :], 0.0)            # (scan, points)
+    den = (w * h * h).sum(axis=1)
+    s = np.where(den > 0, (w * h * g).sum(axis=1) / np.where(den > 0, den, 1.0), 0.0)
+    chi2 = (w * (g - s[:, None] * h) ** 2).sum(axis=1)
+    k = int(np.argmin(chi2))
+    return float(s[k]), float(scan[k]), float(chi2[k])
+
+
+def analyse(table: Table) -> dict:
+    """The campaign's numbers: per volume ``G_c`` (value, error, reason), the maximum of
+    ``G(Gamma)`` (its ``Gamma`` and value) and ``phi_t``."""
+    f = fluidity(table)
+    rows = []
+    for k, v in enumerate(f.phi):
+        fit = critical_fluidity(f.gamma[k], f.g[k], f.g_err[k])
+        j = int(np.nanargmax(f.g[k])) if np.isfinite(f.g[k]).any() else 0
+        rows.append(dict(phi=float(v), points=len(f.gamma[k]),
+                         g_c=fit.params["g_c"], g_c_err=fit.errors["g_c"], reason=fit.reason,
+                         gamma_max=float(f.gamma[k][j]), g_max=float(f.g[k][j]),
+                         interior=bool(0 < j < len(f.gamma[k]) - 1)))
+    phi_t = transition([r["phi"] for r in rows], [r["g_c"] for r in rows],
+                       [r["g_c_err"] for r in rows])
+    return dict(fluidity=f, volumes=rows, phi_t=phi_t)
+
+
+def markdown(result: dict) -> str:
+    """The volumes' table and ``phi_t``."""
+    lines = ["| phi | points | G_c | Gamma of the largest G | largest G |", "|---|---|---|---|---|"]
+    for r in result["volumes"]:
+        g_c = (f"{r['g_c']:.4f} ± {r['g_c_err']:.4f}" if r["reason"] is None
+               else f"- ({r['reason']})")
+        edge = "" if r["interior"] else " (at the end of the range)"
+        lines.append(f"| {r['phi']:.4g} | {r['points']} | {g_c} | {r['gamma_max']:.3g}{edge} "
+                     f"| {r['g_max']:.4f} |")
+    t = result["phi_t"]
+    lines.append("")
+    lines.append(f"phi_t = {t.params['root']:.4f} ± {t.errors['root']:.4f} (fitted to "
+                 f"{t.n_points} volumes: the hinge s (phi_t - phi) below phi_t, 0 above; "
+                 "bootstrap error)" if t.ok else
+                 f"phi_t not determined: {t.reason}")
+    return "\n".join(lines) + "\n"
+
+
+def figures(result: dict, folder):
+    """``g_of_gamma.png`` (G against Gamma, one curve per volume) and ``g_c_of_phi.png``
+    (G_c against phi with the line of phi_t) in ``folder``."""
+    from pathlib import Path
+
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    folder = Path(folder)
+    f = result["fluidity"]
+    fig, ax = plt.subplots(figsize=(5, 3.8))
+    colours = plt.cm.viridis(np.linspace(0, 1, max(1, len(f.phi))))
+    for k, v in enumerate(f.phi):
+        ax.errorbar(f.gamma[k], f.g[k], f.g_err[k], marker="o", ms=3, capsize=2,
+                    color=colours[k], label=f"phi = {v:.3g}")
+    ax.set_xscale("log")
+    ax.set_xlabel("Gamma = I / sqrt(A)")
+    ax.set_ylabel("G = sqrt(A) I / mu")
+    ax.legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(folder / "g_of_gamma.png", dpi=110)
+    plt.close(fig)
+    fig, ax = plt.subplots(figsize=(5, 3.8))
+    rows = [r for r in result["volumes"] if r["reason"] is None]
+    ax.errorbar([r["phi"] for r in rows], [r["g_c"] for r in rows],
+                [r["g_c_err"] for r in rows], marker="o", ls="none", capsize=2)
+    t = result["phi_t"]
+    if t.ok:
+        x = np.linspace(min(r["phi"] for r in rows), max(r["phi"] for r in rows), 50)
+        ax.plot(x, t.params["slope"] * np.maximum(t.params["root"] - x, 0), "k--", lw=1,
+                label=f"phi_t = {t.params['root']:.4f} ± {t.errors['root']:.4f}")
+        ax.legend(fontsize=8)
+    ax.axhline(0, color="grey", lw=0.8)
+    ax.set_xlabel("phi")
+    ax.set_ylabel("G_c (Gamma -> 0)")
+    fig.tight_layout()
+    fig.savefig(folder / "g_c_of_phi.png", dpi=110)
+    plt.close(fig)

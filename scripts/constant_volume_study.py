@@ -1,0 +1,58 @@
+"""The constant-volume campaign: G(Gamma) at each area fraction, G_c(phi) and phi_t.
+
+    activegran sweep scripts/sweeps/constant_volume.toml runs/constant_volume
+    python scripts/constant_volume_study.py runs/constant_volume -o media/constant_volume_report
+
+Reads the sweep's index.csv, keeps its steady, homogeneous points (those left out are listed
+with why), and writes ``report.md``, ``fit.json``, ``g_of_gamma.png`` and ``g_c_of_phi.png``
+into the -o folder (:mod:`activegran.analysis.fixed_volume`); prints the report.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+from activegran.analysis import fixed_volume
+from activegran.analysis.selection import steady_homogeneous
+from activegran.analysis.sweep_index import load_index
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("directory", help="sweep directory (its index.csv is read)")
+    p.add_argument("-o", "--output", help="folder for report.md, fit.json and the figures")
+    args = p.parse_args(argv)
+    try:
+        table = load_index(args.directory)
+    except (OSError, ValueError) as exc:
+        print(f"constant_volume_study: {' '.join(str(exc).split())}", file=sys.stderr)
+        return 1
+    chosen = steady_homogeneous(table)
+    result = fixed_volume.analyse(chosen.rows(table))
+    left = chosen.left_out(table)
+    lines = ["# The constant-volume campaign", "",
+             f"{int(chosen.keep.sum())} of {len(chosen.keep)} points steady and homogeneous"
+             f" ({chosen.unchecked} without verdicts, kept).", "",
+             fixed_volume.markdown(result)]
+    if left:
+        lines += ["Left out:", ""] + [f"* I = {r['inertial_number']:g}, A = {r['activity']:g}, "
+                                      f"seed {r['seed']}: {r['reason']}" for r in left] + [""]
+    text = "\n".join(lines)
+    print(text)
+    if args.output:
+        out = Path(args.output)
+        out.mkdir(parents=True, exist_ok=True)
+        (out / "report.md").write_text(text)
+        fit = dict(phi_t=result["phi_t"].as_dict(),
+                   volumes=[{k: (None if isinstance(v, float) and v != v else v)
+                             for k, v in r.items()} for r in result["volumes"]])
+        (out / "fit.json").write_text(json.dumps(fit, indent=1) + "\n")
+        fixed_volume.figures(result, out)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,130 @@
+"""The constant-volume campaign's analysis (activegran.analysis.fixed_volume) on a constructed
+campaign with a known G_c(phi) and a maximum of G(Gamma) at Gamma = 0.8."""
+
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from activegran.analysis import fixed_volume
+
+PHI_T, SLOPE, PEAK = 0.77, 5.0, 0.8
+GAMMAS = (0.01, 0.03, 0.1, 0.3, 1.0, 3.0)
+
+
+def g_of(phi, gamma):
+    return SLOPE * max(PHI_T - phi, 0.0) + gamma * math.exp(-gamma / PEAK)
+
+
+def campaign(volumes=(0.70, 0.72, 0.74, 0.76, 0.78, 0.80), spread=0.01):
+    """Rows as a sweep index has them: I = Gamma at A = 1 up to Gamma = 0.3, then I = 0.3 and
+    A = (0.3 / Gamma)^2; two seeds whose mu differ by +-spread."""
+    rows = {k: [] for k in ("inertial_number", "activity", "mu", "mu_err", "phi", "seed")}
+    for phi in volumes:
+        for gamma in GAMMAS:
+            inertial, activity = (gamma, 1.0) if gamma <= 0.3 else (0.3, (0.3 / gamma) ** 2)
+            mu = math.sqrt(activity) * inertial / g_of(phi, gamma)
+            for seed, sign in ((1, 1.0), (2, -1.0)):
+                for k, v in (("inertial_number", inertial), ("activity", activity),
+                             ("mu", mu * (1 + sign * spread)), ("mu_err", 0.01 * mu),
+                             ("phi", phi + 1e-7 * sign), ("seed", seed)):
+                    rows[k].append(v)
+    return {k: np.array(v, dtype=float) for k, v in rows.items()}
+
+
+def test_fluidity_groups_volumes_and_gammas_and_averages_the_seeds():
+    f = fixed_volume.fluidity(campaign())
+    np.testing.assert_allclose(f.phi, [0.70, 0.72, 0.74, 0.76, 0.78, 0.80])
+    for k, phi in enumerate(f.phi):
+        np.testing.assert_allclose(f.gamma[k], GAMMAS, rtol=1e-12)
+        want = [g_of(phi, gm) for gm in GAMMAS]
+        # the mean of G at mu (1 +- 0.01): G (1 + 1e-4 + ...)
+        np.testing.assert_allclose(f.g[k], want, rtol=2e-4)
+        np.testing.assert_allclose(f.g_err[k], np.array(f.g[k]) * 0.01 / math.sqrt(2),
+                                   rtol=0.03)
+        assert list(f.seeds[k]) == [2] * len(GAMMAS)
+
+
+def test_critical_fluidity_and_phi_t_are_recovered():
+    """G_c from the three smallest Gamma, the maximum of G near Gamma = 0.8 (interior), and
+    phi_t where the fluid side's line through G_c crosses zero: 0.77."""
+    r = fixed_volume.analyse(campaign())
+    for row in r["volumes"]:
+        want = SLOPE * max(PHI_T - row["phi"], 0.0)
+        assert row["g_c"] == pytest.approx(want, abs=0.01)
+        if row["phi"] >= PHI_T:
+            assert row["gamma_max"] == 1.0 and row["interior"]
+    t = r["phi_t"]
+    assert t.ok and t.params["root"] == pytest.approx(PHI_T, abs=2e-3)
+    assert t.params["slope"] == pytest.approx(SLOPE, rel=0.02)
+    assert 0 < t.errors["root"] < 0.01 and t.n_points == 6
+    text = fixed_volume.markdown(r)
+    assert "phi_t = 0.77" in text and text.count("\n| 0.") == 6
+
+
+def test_phi_t_is_not_determined_outside_the_campaign():
+    """Solid at every volume, fluid at every volume (phi_t denser than the densest), too few
+    volumes: each with its reason."""
+    solid = fixed_volume.transition([0.78, 0.79, 0.80], [0.0, 0.001, -0.001], [0.01] * 3)
+    assert not solid.ok and "solid at every" in solid.reason
+    fluid = fixed_volume.analyse(campaign(volumes=(0.70, 0.72, 0.74)))["phi_t"]
+    assert not fluid.ok and "denser than the campaign" in fluid.reason
+    few = fixed_volume.transition([0.70, 0.72], [0.3, 0.2], [0.01, 0.01])
+    assert not few.ok and "needs three" in few.reason
+    r = fixed_volume.analyse(campaign(volumes=(0.70, 0.72, 0.74)))
+    assert "phi_t not determined" in fixed_volume.markdown(r)
+
+
+def test_rows_without_a_positive_mu_are_left_out_and_figures_are_drawn(tmp_path):
+    t = campaign(volumes=(0.70, 0.72, 0.80))
+    t["mu"][0] = -0.01
+    f = fixed_volume.fluidity(t)
+    assert f.seeds[0][0] == 1                        # one seed left at the smallest Gamma
+    fixed_volume.figures(fixed_volume.analyse(t), tmp_path)
+    for name in ("g_of_gamma.png", "g_c_of_phi.png"):
+        assert (tmp_path / name).stat().st_size > 1000
+
+
+def test_every_shipped_sweep_file_loads_and_the_constant_volume_one_fixes_the_box():
+    from pathlib import Path
+
+    from activegran.sweep import spec
+
+    folder = Path(__file__).parents[1] / "scripts" / "sweeps"
+    for path in sorted(folder.glob("*.toml")):
+        assert spec.load(path).points, path.name
+    points = spec.load(folder / "constant_volume.toml").points
+    assert len(points) == 48
+    gammas = {round(p.config.flow.inertial_number / math.sqrt(p.config.flow.activity), 6)
+              for p in points}
+    assert gammas == set(GAMMAS)
+    assert all(not p.config.barostat.enabled and p.config.barostat.area_fraction > 0
+               for p in points)
+
+
+def test_the_study_script_reads_an_index_and_writes_the_report(tmp_path, capsys):
+    import importlib.util
+    import json
+
+    from activegran.analysis.sweep_index import REQUIRED_COLUMNS
+    from tests.test_analysis import write_csv
+
+    t = campaign()
+    n = len(t["mu"])
+    table = {c: np.full(n, np.nan) for c in REQUIRED_COLUMNS}
+    table.update(t, stationary=np.ones(n), homogeneous=np.ones(n))
+    table["homogeneous"][0] = 0.0
+    (tmp_path / "cv").mkdir()
+    write_csv(table, tmp_path / "cv" / "index.csv")
+    path = Path(__file__).parents[1] / "scripts" / "constant_volume_study.py"
+    spec = importlib.util.spec_from_file_location("constant_volume_study", path)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    assert mod.main([str(tmp_path / "cv"), "-o", str(tmp_path / "out")]) == 0
+    text = capsys.readouterr().out
+    assert f"{n - 1} of {n} points steady and homogeneous" in text and "Left out" in text
+    fit = json.loads((tmp_path / "out" / "fit.json").read_text())
+    assert fit["phi_t"]["root"]["value"] == pytest.approx(PHI_T, abs=2e-3)
+    assert (tmp_path / "out" / "report.md").read_text() + "\n" == text
+    assert mod.main([str(tmp_path / "nowhere")]) == 1
