@@ -191,7 +191,8 @@ def summary(records, strain_spacing: float, time_spacing: float, pressure: float
       estimator) and window: ``mu_R_w``, ``pressure_R_w``, ``delta_sigma_R_w`` (sigma_xx -
       sigma_yy over P), ``delta_sigma_p_R_w`` (sigma_xx / P - 1) and ``antisym_R_w`` ((xy -
       yx) / 2P, the swim stress's antisymmetric part), each with ``_err``; the same at the
-      longest window without ``_w`` (scalars: the sweep index's columns).
+      longest window the records reach (``swim_window_longest``, its strain) without ``_w``
+      (scalars: the sweep index's columns).
     """
     from . import stats
 
@@ -215,6 +216,9 @@ def summary(records, strain_spacing: float, time_spacing: float, pressure: float
     for j, name in enumerate(ESTIMATORS):
         out[f"swim_{name}"], out[f"swim_{name}_err"] = average(swim[:, j])
     corr, _ = average(np.array([r["corr_e"] for r in recs]))
+    reached = np.flatnonzero(np.isfinite(corr))
+    last = int(reached[-1]) if reached.size else k - 1
+    out["swim_window_longest"] = float(out["swim_windows"][last])
     out["orientation_correlation"] = corr
     out["tau_e"] = correlation_time(out["swim_windows_time"], corr)
     out["tau_e_strain"] = correlation_time(out["swim_windows"], corr)
@@ -228,7 +232,7 @@ def summary(records, strain_spacing: float, time_spacing: float, pressure: float
         for key, series in parts.items():
             mean, err = average(series)
             out[f"{key}_w"], out[f"{key}_w_err"] = mean, err
-            out[key], out[f"{key}_err"] = float(mean[-1]), float(err[-1])
+            out[key], out[f"{key}_err"] = float(mean[last]), float(err[last])
     return out
 
 
@@ -241,10 +245,11 @@ def text(s: dict) -> list[str]:
     def pm(key):
         return f"{s[key]:.4f} ± {s[key + '_err']:.4f}"
 
-    w = s["swim_windows"][-1]
+    w = s.get("swim_window_longest", s["swim_windows"][-1])
     tau = s["tau_e_strain"]
     tau_text = (f"{tau:.3g}" if math.isfinite(tau) else
-                f"beyond the longest window ({w:.3g}); raise run.swim_windows")
+                f"beyond the longest window ({s['swim_windows'][-1]:.3g}); raise "
+                "run.swim_windows")
     return [f"  swim stress over a strain of {w:.3g} (contact + kinetic + swim, "
             f"{s['swim_records']} records): mu = {pm('mu_ckw')}, sigma_yy/P = "
             f"{pm('pressure_ckw')}, sigma_xx/P - 1 = {pm('delta_sigma_p_ckw')}, "

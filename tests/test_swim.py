@@ -193,3 +193,13 @@ def test_convergence_table_combines_the_seeds_window_by_window(tmp_path):
     other = dict(runs[1], swim_windows=runs[1]["swim_windows"][:3])
     with pytest.raises(ValueError, match="different swim windows"):
         swim_windows.markdown([runs[0], other])
+
+
+def test_a_run_shorter_than_the_longest_window_reports_the_longest_it_reached():
+    sw, _, _ = feed(np.array([0.3, 1.1]), 0.01, 4 * 4 + 1, 4, 6)     # 4 records, 6 windows
+    out = swim.summary(sw.records, 0.04, 0.04, 1.0)
+    assert np.isnan(out["mu_ckw_w"][4:]).all() and np.isfinite(out["mu_ckw_w"][:4]).all()
+    assert out["swim_window_longest"] == pytest.approx(0.16)
+    assert out["mu_ckw"] == out["mu_ckw_w"][3] and np.isfinite(out["pressure_ckwn"])
+    text = swim.text(dict(out, tau_e_strain=float("nan")))
+    assert "over a strain of 0.16" in text[0] and "beyond the longest window (0.24)" in text[1]
