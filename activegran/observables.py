@@ -9,6 +9,8 @@ The engine accumulates, every step, the instantaneous numbers named in :data:`IN
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from . import stats
@@ -142,6 +144,60 @@ def orientation_summary(hists_x, hists_v, grains: int, blocks: int) -> dict:
                               grains, blocks)
         out.update({key: r["angle"], f"{key}_err": r["error"], f"{key}_raw": r["raw"],
                     amp: r["amplitude"], f"{amp}_floor": r["floor"], f"{key}_note": r["note"]})
+    return out
+
+
+def active_virial_np(e, r, r0, mass, force: float, area: float) -> dict:
+    """The active forces' virial of one configuration in the pressure sign, as the engine
+    records it (its numpy twin: tests/test_active_stress.py): ``active_ab`` = (F/S) sum_i
+    e_i^a r_i^b with r the unwrapped positions (what LAMMPS's fix propel/self adds),
+    ``swim_ab`` the same with r - r0 (the displacement since the shear began), the sum of the
+    axes, the centre of mass R of r and ``origin_ab`` = (F/S) sum_i e_i^a R^b, the part of
+    active_ab that moves with the origin of r."""
+    e, r, r0, mass = (np.asarray(a, dtype=float) for a in (e, r, r0, mass))
+    out = {}
+    com = (mass[:, None] * r).sum(axis=0) / mass.sum()
+    se = e.sum(axis=0)
+    for name, t in (("active", np.einsum("ia,ib->ab", e, r)),
+                    ("swim", np.einsum("ia,ib->ab", e, r - r0)), ("origin", np.outer(se, com))):
+        t = force * t / area
+        out.update({f"{name}_{a}{b}": float(t[i, j]) for i, a in enumerate("xy")
+                    for j, b in enumerate("xy")})
+    out.update(sum_ex=float(se[0]), sum_ey=float(se[1]), com_x=float(com[0]), com_y=float(com[1]))
+    return out
+
+
+def orientation_histograms_np(theta, e, v, bins: int):
+    """The two orientation histograms of one configuration, binned as ``Engine.observe`` bins
+    them (its numpy twin: tests/test_observables.py): the axis angle theta in [0, 2 pi) and the
+    angle from e to the non-affine velocity v (less v_cm) in [-pi, pi), grains at rest left
+    out."""
+    two_pi = 2.0 * np.pi
+    a = np.asarray(theta, dtype=float)
+    a = a - two_pi * np.floor(a / two_pi)
+    hx = np.bincount(np.minimum((a / two_pi * bins).astype(int), bins - 1), minlength=bins)
+    moving = (v * v).sum(axis=1) > 0.0
+    ang = np.arctan2(e[:, 0] * v[:, 1] - e[:, 1] * v[:, 0], (e * v).sum(axis=1))[moving]
+    hv = np.bincount(np.minimum(((ang + np.pi) / two_pi * bins).astype(int), bins - 1),
+                     minlength=bins)
+    return hx, hv
+
+
+def amplitude_errors(hists_x, hists_v, blocks: int) -> dict:
+    """Block errors of the orientation amplitudes ``amp_ex``, ``amp_ev`` (the summary gives their
+    noise floors only): the spread of 2 |c_k| over ``blocks`` contiguous blocks of samples."""
+    out = {}
+    hists = {"x": np.asarray(hists_x, dtype=float), "v": np.asarray(hists_v, dtype=float)}
+    for _, amp, which, order, _, _ in ORIENTATION:
+        h = hists[which]
+        out[amp + "_err"] = float("nan")
+        if h.ndim != 2 or h.shape[0] < blocks or blocks < 2:
+            continue
+        centres = angle_centres(h.shape[1])[which]
+        usable = (h.shape[0] // blocks) * blocks
+        hb = h[h.shape[0] - usable:].reshape(blocks, -1, h.shape[1]).sum(axis=1)
+        amps = 2.0 * np.abs(stats.harmonic(hb, centres, order))
+        out[amp + "_err"] = float(np.std(amps, ddof=1) / math.sqrt(blocks))
     return out
 
 

@@ -67,11 +67,11 @@ def test_active_virial_is_the_sum_over_unwrapped_positions():
     ev = np.stack([np.cos(th), np.sin(th)], axis=1)
     area = float(e.lx[0] * e.ly[0])
     inst = e.instant()[0]
-    for name, pos in (("active", r), ("swim", r - start)):
-        hand = force * np.einsum("ia,ib->ab", ev, pos) / area
-        for c, (a, b) in (("xx", (0, 0)), ("xy", (0, 1)), ("yx", (1, 0)), ("yy", (1, 1))):
-            assert inst[getattr(Q, f"{name}_{c}")] == pytest.approx(hand[a, b], rel=1e-9,
-                                                                     abs=1e-12), (name, c)
+    twin = observables.active_virial_np(ev, r, start, e.mass.to_numpy()[0], force, area)
+    for name in ("active", "swim"):
+        for c in ("xx", "xy", "yx", "yy"):
+            assert inst[getattr(Q, f"{name}_{c}")] == pytest.approx(
+                twin[f"{name}_{c}"], rel=1e-9, abs=1e-12), (name, c)
     assert inst[Q.active_xy] != pytest.approx(inst[Q.swim_xy], rel=1e-3)
 
 

@@ -61,3 +61,25 @@ def test_friction_is_the_shear_stress_resisting_the_flow():
     # sigma_xy = (1/2S) sum_i sum_j f_ij^x r_ij^y, here 2 f_x (top) * r^y / (2 S)
     x = e.x.to_numpy()[0]
     assert -values["mu"] == pytest.approx(f_top[0] * (x[0, 1] - x[1, 1]) / 64.0, rel=1e-9)
+
+
+def test_the_orientation_histograms_are_their_numpy_twins():
+    """Engine.observe's two histograms against observables.orientation_histograms_np: axes of
+    every angle (several turns, negative ones), the non-affine velocities less v_cm."""
+    rng = np.random.default_rng(2)
+    n, rate, bins = 30, 0.7, 36
+    g = np.stack(np.meshgrid(np.arange(6), np.arange(5)), axis=-1).reshape(-1, 2)
+    x = (g + 0.5) * [2.0, 2.0] - [6.0, 5.0] + rng.uniform(-0.1, 0.1, (n, 2))
+    u = rng.normal(0, 1, (n, 2))
+    theta = rng.uniform(-20, 20, n)
+    e = make_engine(x, u, np.full(n, 0.9), (12.0, 10.0), shear_rate=rate, theta=theta)
+    e.observe()
+    inst = e.instant()[0]
+    vcm = inst[[observables.INSTANT.index("velocity_cm_x"), observables.INSTANT.index("velocity_cm_y")]]
+    v = u - vcm
+    v[:, 0] -= rate * x[:, 1]
+    axes = np.stack([np.cos(theta), np.sin(theta)], axis=1)
+    hx, hv = observables.orientation_histograms_np(theta, axes, v, bins)
+    np.testing.assert_array_equal(e.hist_x.to_numpy()[0], hx)
+    np.testing.assert_array_equal(e.hist_v.to_numpy()[0], hv)
+    assert hx.sum() == n and hv.sum() == n and np.count_nonzero(hx) > 10
