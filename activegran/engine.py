@@ -358,7 +358,7 @@ class Engine(Phases):
     def _zero_state(self, fields: ti.template()):
         for f in ti.static(fields):
             for i in ti.grouped(f):
-                f[i] = ti.zero(f[i])
+                f[i] = ti.cast(ti.zero(f[i]), f.dtype)   # (zero of an i8 field is an i32)
 
     def snapshot(self) -> dict:
         """The whole state as numpy arrays (positions ... lists, histories, partial sums):

@@ -19,10 +19,7 @@ import subprocess
 import sys
 from pathlib import Path
 
-HERE = Path(__file__).resolve().parent
-sys.path.insert(0, str(HERE))
-
-from timestep_study import combine, markdown, print_verdicts, read_points  # noqa: E402
+from activegran.analysis.agreement import combine, markdown, print_verdicts, read_points
 
 PRECISIONS = ("float64", "float32")
 
@@ -40,12 +37,12 @@ def precision_of(run_file: Path) -> str:
 def restitution(precision: str) -> tuple[float, float]:
     """(lightest pair, mean pair) head-on restitution at the default time step, in a process
     of the given precision."""
-    code = ("import sys; sys.path.insert(0, sys.argv[1]);"
-            "from activegran import backend, config; backend.init(precision=sys.argv[2]);"
-            "from timestep_study import restitution; c = config.load();"
+    code = ("import sys; from activegran import backend, config;"
+            "backend.init(precision=sys.argv[1]);"
+            "from activegran.collisions import restitution; c = config.load();"
             "f = c.run.time_step_fraction;"
             "print(restitution(f, c.system.diameter_min), restitution(f, 1.0))")
-    out = subprocess.run([sys.executable, "-c", code, str(HERE), precision], check=True,
+    out = subprocess.run([sys.executable, "-c", code, precision], check=True,
                          capture_output=True, text=True).stdout.split()
     return float(out[-2]), float(out[-1])
 

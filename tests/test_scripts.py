@@ -208,3 +208,17 @@ def test_swim_table_reads_the_windows_of_the_run_files(tiny_run_file, tmp_path, 
     assert (tmp_path / "out" / "table.md").read_text() + "\n" == text
     assert (tmp_path / "out" / "swim_windows.png").stat().st_size > 1000
     assert mod.main([str(tmp_path / "nowhere")]) == 1
+
+
+def test_timestep_study_reads_the_committed_index_and_measures_the_collisions(capsys):
+    """scripts/timestep_study.py on media/timestep_study: the table of the committed points,
+    the head-on restitution at each time step through the engine (near the target e = 0.1 at
+    t_c/25 and below), and the verdicts against the smallest time step."""
+    mod = script("timestep_study")
+    assert mod.main([str(SCRIPTS.parent / "media" / "timestep_study")]) == 0
+    text = capsys.readouterr().out
+    assert "t_c/25 agrees with the smallest time step" in text
+    assert "t_c/15 DISAGREES" in text
+    row = next(line for line in text.splitlines() if line.startswith("| t_c/25 |"))
+    lightest, mean = (float(c) for c in row.strip("|").split("|")[1:3])
+    assert 0.08 < lightest < 0.1 and 0.09 < mean < 0.105
