@@ -38,7 +38,7 @@ from dataclasses import dataclass
 import numpy as np
 import taichi as ti
 
-from . import backend
+from . import backend, cell
 from .config import PARALLEL
 from .contact import elastic_energy_half, law_from
 from .gates import SYNC_ARRIVED, SYNC_RELEASED, FormWatch, gate_tasks
@@ -188,10 +188,10 @@ class Engine(Phases):
                 self._box(b)
                 for i in range(self.N):
                     self._drift(b, i)
-                self.neighbours.decide(b, False)
+                cell.decide(self, b, False)
                 if self.neighbours.need_rebuild[b]:
                     for i in range(self.N):
-                        self.neighbours.bin(b, i)
+                        cell.bin_grain(self, b, i)
                 self._forces_once(b)
                 self._totals(b)
 

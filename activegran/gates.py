@@ -22,6 +22,8 @@ import time
 
 import taichi as ti
 
+from . import cell
+
 # the gate counters' slots in Gates.sync (Engine._advance_together): arrivals and releases,
 # each in a cache line of its own
 SYNC_SPARE, SYNC_ARRIVED, SYNC_RELEASED, SYNC_SLOTS = 0, 16, 32, 48
@@ -100,7 +102,7 @@ class Gates:
                     self._box(b)
             elif ti.static(serial == "decide"):
                 for b in range(self.B):
-                    self.neighbours.decide(b, False)
+                    cell.decide(self, b, False)
             ti.atomic_add(self.sync[SYNC_RELEASED], 1)
         else:
             while ti.atomic_or(self.sync[SYNC_RELEASED], 0) <= passed:

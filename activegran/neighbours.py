@@ -127,7 +127,8 @@ class NeighbourList:
 
     @ti.func
     def decide(self, b, force_rebuild: ti.template()):
-        """The engine's decide phase of system b: skin criterion, offset wrap, grid shape, bin reset."""
+        """The engine's decide phase of system b: skin criterion, grid shape, bin reset (the
+        offset is wrapped by the engine where this rebuilds: :mod:`activegran.cell`)."""
         e = self.e
         self.need_rebuild[b] = 0
         if e.running[b]:
@@ -146,10 +147,6 @@ class NeighbourList:
                 self.need_rebuild[b] = 1
                 self.mirrored[b] = 0
                 self.max_disp2[b] = 0.0
-                wrapped = self._geo.wrap_offset(e.offset[b], e.lx[b])
-                turns = ti.cast(ti.round((e.offset[b] - wrapped) / e.lx[b]), ti.i32)
-                e.offset_wraps[b] = e.offset_wraps[b] + turns
-                e.offset[b] = wrapped
                 self.rebuilds[b] = self.rebuilds[b] + 1
                 self.build_strain[b] = e.strain[b]
                 self.build_lx[b] = e.lx[b]
@@ -172,23 +169,11 @@ class NeighbourList:
 
     @ti.func
     def bin(self, b, i):
-        """The engine's bin phase of grain i: wrap (the Lees-Edwards jump), then its cell (slot order
-        is irrelevant: lists get sorted)."""
+        """The engine's bin phase of grain i, already wrapped into the cell by the engine
+        (:mod:`activegran.cell`): its cell (slot order is irrelevant: lists get sorted)."""
         e = self.e
         if self.need_rebuild[b]:
-            old = e.x[b, i]
-            r, k = self._geo.wrap(old, e.lx[b], e.ly[b], e.offset[b])
-            jump = ti.cast(ti.Vector([k * e.shear_rate[b] * e.ly[b], 0.0]), e.real)
-            e.x[b, i] = r
-            # the same unwrapped position: x lost k a_2 + m a_1 - k n L_x (offset = D - n L_x)
-            m = ti.round((old[0] - k * e.offset[b] - r[0]) / e.lx[b])
-            n = ti.Vector([ti.cast(m, ti.i32) - ti.cast(k, ti.i32) * e.offset_wraps[b],
-                           ti.cast(k, ti.i32)])
-            e.image[b, i] = e.image[b, i] + n
-            e.u[b, i] = e.u[b, i] - jump
-            e.uh[b, i] = e.uh[b, i] - jump
-            e.up[b, i] = e.up[b, i] - jump
-            cx, cy = self._cell_of(b, r)
+            cx, cy = self._cell_of(b, e.x[b, i])
             c = cy * self.ncx[b] + cx
             slot = ti.atomic_add(self.cell_n[b, c], 1)
             if slot < self.cell_cap:

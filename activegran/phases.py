@@ -13,7 +13,7 @@ from types import SimpleNamespace
 import numpy as np
 import taichi as ti
 
-from . import backend
+from . import backend, cell
 from .contact import LAW_CONSTANTS, law_values
 from .control import active_amplitude, box_scale, relaxed_share
 from .forces import ForcePhase
@@ -274,7 +274,7 @@ class Phases(ForcePhase, Gates):
         elif ti.static(phase == "drift"):
             self._drift(k // self.N, k % self.N)
         else:
-            self.neighbours.bin(k // self.N, k % self.N)
+            cell.bin_grain(self, k // self.N, k % self.N)
 
     @ti.func
     def _serial(self, phase: ti.template(), force_rebuild: ti.template()):
@@ -284,7 +284,7 @@ class Phases(ForcePhase, Gates):
             if ti.static(phase == "box"):
                 self._box(b)
             elif ti.static(phase == "decide"):
-                self.neighbours.decide(b, force_rebuild)
+                cell.decide(self, b, force_rebuild)
             else:
                 self._totals(b)
 
