@@ -118,9 +118,9 @@ class RunSection:
     kymograph_interval: float = _p(0.05, lo=0.0, lo_open=True, doc="strain between kymograph lines")
     kymograph_width: int = _p(512, lo=8, hi=65536, doc="samples along the line y = 0")
     error_blocks: int = _p(10, lo=2, hi=10000, doc="blocks of the orientation statistics' errors")
-    swim_windows: int = _p(16, lo=0, hi=1000,
+    swim_windows: int = _p(24, lo=0, hi=1000,
                            doc="windows of the swim stress (0 = none; docs/model.md 6)")
-    swim_window_spacing: float = _p(0.5, lo=0.0, lo_open=True,
+    swim_window_spacing: float = _p(0.1, lo=0.0, lo_open=True,
                                     doc="strain between the swim stress's windows (rounded to "
                                         "a whole number of samples)")
 

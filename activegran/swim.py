@@ -31,6 +31,7 @@ import numpy as np
 COMPONENTS = ("xx", "xy", "yx", "yy")
 ESTIMATORS = ("lab", "nonaffine", "corr")
 READINGS = {"ckw": "lab", "ckwn": "nonaffine"}   # contact + kinetic + that swim stress
+TAUS = 5.0    # the summary's scalars: the first window of at least this many tau_e
 
 
 def lattice_velocities(u, image_y, shear_rate: float, ly: float) -> np.ndarray:
@@ -190,9 +191,11 @@ def summary(records, strain_spacing: float, time_spacing: float, pressure: float
     * for each reading R of :data:`READINGS` (contact + kinetic + the swim stress of its
       estimator) and window: ``mu_R_w``, ``pressure_R_w``, ``delta_sigma_R_w`` (sigma_xx -
       sigma_yy over P), ``delta_sigma_p_R_w`` (sigma_xx / P - 1) and ``antisym_R_w`` ((xy -
-      yx) / 2P, the swim stress's antisymmetric part), each with ``_err``; the same at the
-      longest window the records reach (``swim_window_longest``, its strain) without ``_w``
-      (scalars: the sweep index's columns).
+      yx) / 2P, the swim stress's antisymmetric part), each with ``_err``; the same without
+      ``_w`` (scalars: the sweep index's columns) at ``swim_window_used``: the first window
+      of at least :data:`TAUS` ``tau_e`` (where the windowed stress has converged and its noise,
+      which grows with the window, is least), else the longest the records reach
+      (``swim_window_longest``).
     """
     from . import stats
 
@@ -222,6 +225,9 @@ def summary(records, strain_spacing: float, time_spacing: float, pressure: float
     out["orientation_correlation"] = corr
     out["tau_e"] = correlation_time(out["swim_windows_time"], corr)
     out["tau_e_strain"] = correlation_time(out["swim_windows"], corr)
+    enough = np.flatnonzero(out["swim_windows"][: last + 1] >= TAUS * out["tau_e_strain"])
+    used = int(enough[0]) if enough.size else last
+    out["swim_window_used"] = float(out["swim_windows"][used])
     for reading, est in READINGS.items():
         s = swim[:, ESTIMATORS.index(est)]                    # (R, K, 4)
         total = s + ck[:, None, :]
@@ -232,20 +238,21 @@ def summary(records, strain_spacing: float, time_spacing: float, pressure: float
         for key, series in parts.items():
             mean, err = average(series)
             out[f"{key}_w"], out[f"{key}_w_err"] = mean, err
-            out[key], out[f"{key}_err"] = float(mean[last]), float(err[last])
+            out[key], out[f"{key}_err"] = float(mean[used]), float(err[used])
     return out
 
 
 def text(s: dict) -> list[str]:
-    """Lines for a run's closing summary: the contact + kinetic + swim reading at the longest
-    window and the orientation correlation time (nothing when the run had no windows)."""
+    """Lines for a run's closing summary: the contact + kinetic + swim reading at the window
+    the summary uses (``swim_window_used``) and the orientation correlation time (nothing when
+    the run had no windows)."""
     if "mu_ckw" not in s:
         return []
 
     def pm(key):
         return f"{s[key]:.4f} ± {s[key + '_err']:.4f}"
 
-    w = s.get("swim_window_longest", s["swim_windows"][-1])
+    w = s.get("swim_window_used", s["swim_windows"][-1])
     tau = s["tau_e_strain"]
     tau_text = (f"{tau:.3g}" if math.isfinite(tau) else
                 f"beyond the longest window ({s['swim_windows'][-1]:.3g}); raise "

@@ -188,25 +188,24 @@ def test_state_table_reads_the_states_of_the_run_files(tiny_run_file, tmp_path, 
 
 
 def test_swim_table_reads_the_windows_of_the_run_files(tiny_run_file, tmp_path, capsys):
-    """The tiny run has no swim records (its strain is shorter than two windows' spacing): it
-    is skipped with the reason; a copy given a summary of windows is tabulated by seed."""
-    from activegran import swim
-    from tests.test_swim import feed
-
+    """The tiny run's own windows (24 x 0.1 of strain: its strain of 0.3 reaches three) are
+    tabulated; a file without them (an earlier activegran's) is skipped with the reason."""
     folder = sweep_dir(tmp_path, tiny_run_file, {"a.h5": None, "b.h5": None},
                        inertial_number=[0.1, 0.1], activity=[0.5, 0.5])
-    mod = script("swim_table")
-    assert mod.main([str(folder)]) == 1
-    assert "a.h5: no swim windows" in capsys.readouterr().err
-    sw, _, _ = feed(np.array([0.4, 2.2]), 0.01, 201, 4, 6)
     with h5py.File(folder / "points" / "b.h5", "a") as f:
-        for k, v in swim.summary(sw.records, 0.04, 0.04, 1.0).items():
-            f["summary"][k] = v
-    assert mod.main([str(folder), "-o", str(tmp_path / "out"), "--every", "3"]) == 0
-    text = capsys.readouterr().out
-    assert "A = 0.5, I = 0.1, seeds 1:" in text and text.count("\n| 0.") == 2
+        for k in [k for k in f["summary"] if "swim" in k or "ckw" in k]:
+            del f["summary"][k]
+    mod = script("swim_table")
+    assert mod.main([str(folder), "-o", str(tmp_path / "out"), "--every", "1"]) == 0
+    captured = capsys.readouterr()
+    assert "b.h5: no swim windows" in captured.err
+    text = captured.out
+    assert "A = 0.5, I = 0.1, seeds 1:" in text and text.count("\n| 0.") >= 2
     assert (tmp_path / "out" / "table.md").read_text() + "\n" == text
     assert (tmp_path / "out" / "swim_windows.png").stat().st_size > 1000
+    with h5py.File(folder / "points" / "a.h5", "a") as f:
+        del f["summary"]["swim_windows"]
+    assert mod.main([str(folder)]) == 1
     assert mod.main([str(tmp_path / "nowhere")]) == 1
 
 

@@ -203,3 +203,13 @@ def test_a_run_shorter_than_the_longest_window_reports_the_longest_it_reached():
     assert out["mu_ckw"] == out["mu_ckw_w"][3] and np.isfinite(out["pressure_ckwn"])
     text = swim.text(dict(out, tau_e_strain=float("nan")))
     assert "over a strain of 0.16" in text[0] and "beyond the longest window (0.24)" in text[1]
+
+
+def test_the_summary_reads_the_first_window_of_five_correlation_times():
+    """tau_e resolved (omega_0 tau_e = arccos(1/e), 0.477 here): the scalars are those of the
+    first window of at least 5 tau_e, not the longest, whose noise is the largest."""
+    sw, _, _ = feed(np.array([0.3, 1.1, 2.5]), 0.01, 1 + 10 * 60, 10, 30)   # windows 0.1 ... 3
+    out = swim.summary(sw.records, 0.1, 0.1, 1.0)
+    assert out["tau_e"] == pytest.approx(math.acos(math.exp(-1)) / OMEGA, abs=0.01)
+    assert out["swim_window_used"] == pytest.approx(2.4)
+    assert out["mu_ckw"] == out["mu_ckw_w"][23] and out["swim_window_longest"] == 3.0
