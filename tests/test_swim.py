@@ -184,7 +184,7 @@ def test_convergence_table_combines_the_seeds_window_by_window(tmp_path):
     last = rows[-1].split(" | ")
     mean = 0.5 * (runs[0]["mu_ckw_w"][-1] + runs[1]["mu_ckw_w"][-1])
     err = math.hypot(runs[0]["mu_ckw_w_err"][-1], runs[1]["mu_ckw_w_err"][-1]) / 2
-    assert last[7] == f"{mean:.4f} ± {err:.4f}"
+    assert last[9] == f"{mean:.4f} ± {err:.4f}"
     assert last[2] == f"{-0.5 * (runs[0]['swim_lab'][-1, 1] + runs[1]['swim_lab'][-1, 1]):.4f}" \
         f" ± {math.hypot(runs[0]['swim_lab_err'][-1, 1], runs[1]['swim_lab_err'][-1, 1]) / 2:.4f}"
     assert "seeds 1, 2" in text and "mu_ck = 0.1000 ± 0.0071" in text

@@ -9,15 +9,16 @@ from pathlib import Path
 
 import numpy as np
 
-# (column title, summary key, component index or None) -- the swim stress in units of P
+# (column title, summary key, component index or None, sign) -- the swim stress in units of P
 COLUMNS = (("-sigma^w_xy/P lab", "swim_lab", 1, -1.0),
            ("-sigma^w_xy/P corr", "swim_corr", 1, -1.0),
-           ("sigma^w_xx/P", "swim_lab", 0, 1.0),
            ("sigma^w_yy/P", "swim_lab", 3, 1.0),
-           ("antisym/P", "antisym_ckw_w", None, 1.0),
+           ("sigma^w_xx/P lab", "swim_lab", 0, 1.0),
+           ("sigma^w_xx/P non-affine", "swim_nonaffine", 0, 1.0),
+           ("antisym/P lab", "antisym_ckw_w", None, 1.0),
+           ("antisym/P non-affine", "antisym_ckwn_w", None, 1.0),
            ("mu_ckw", "mu_ckw_w", None, 1.0),
            ("sigma_yy/P ckw", "pressure_ckw_w", None, 1.0),
-           ("sigma_xx/P - 1 ckw", "delta_sigma_p_ckw_w", None, 1.0),
            ("sigma_xx/P - 1 ckwn", "delta_sigma_p_ckwn_w", None, 1.0))
 
 
@@ -108,9 +109,10 @@ def figure(summaries: list[dict], path: Path):
     plt.close(fig)
 
 
-def sweep_summaries(directory) -> tuple[list[dict], list[str]]:
+def sweep_summaries(directory, every_run: bool = False) -> tuple[list[dict], list[str]]:
     """The summaries (with ``seed`` from the config) of every finished run file
-    ``DIR/points/*.h5`` that has swim windows; and the files skipped, with why."""
+    ``DIR/points/*.h5`` that has swim windows and whose verdicts say steady and homogeneous
+    (any verdict with ``every_run``); and the files skipped, with why."""
     import tomllib
 
     from activegran import io
@@ -124,6 +126,11 @@ def sweep_summaries(directory) -> tuple[list[dict], list[str]]:
                                "earlier activegran)")
                 continue
             s["seed"] = tomllib.loads(io.read_config_text(path))["system"]["seed"]
+            failed = [v for v in ("stationary", "homogeneous") if not bool(s.get(v, True))]
+            if failed and not every_run:
+                notes = "; ".join(str(s.get(f"{v}_note", "")) for v in failed)
+                skipped.append(f"{path.name}: not {' and not '.join(failed)} ({notes})")
+                continue
             found.append(s)
         except (io.RunFileError, KeyError, ValueError, OSError) as exc:
             skipped.append(f"{path.name}: {' '.join(str(exc).split())}")
