@@ -189,14 +189,18 @@ def test_state_table_reads_the_states_of_the_run_files(tiny_run_file, tmp_path, 
 
 def test_swim_table_reads_the_windows_of_the_run_files(tiny_run_file, tmp_path, capsys):
     """The tiny run's own windows (24 x 0.1 of strain: its strain of 0.3 reaches three) are
-    tabulated; a file without them (an earlier activegran's) is skipped with the reason."""
+    tabulated with --every-run (it is too short to be stationary, and left out without it); a
+    file without them (an earlier activegran's) is skipped with the reason."""
     folder = sweep_dir(tmp_path, tiny_run_file, {"a.h5": None, "b.h5": None},
                        inertial_number=[0.1, 0.1], activity=[0.5, 0.5])
     with h5py.File(folder / "points" / "b.h5", "a") as f:
         for k in [k for k in f["summary"] if "swim" in k or "ckw" in k]:
             del f["summary"][k]
     mod = script("swim_table")
-    assert mod.main([str(folder), "-o", str(tmp_path / "out"), "--every", "1"]) == 0
+    assert mod.main([str(folder)]) == 1        # the tiny run is too short to be stationary
+    assert "a.h5: not stationary" in capsys.readouterr().err
+    assert mod.main([str(folder), "-o", str(tmp_path / "out"), "--every", "1",
+                     "--every-run"]) == 0
     captured = capsys.readouterr()
     assert "b.h5: no swim windows" in captured.err
     text = captured.out
@@ -205,7 +209,7 @@ def test_swim_table_reads_the_windows_of_the_run_files(tiny_run_file, tmp_path, 
     assert (tmp_path / "out" / "swim_windows.png").stat().st_size > 1000
     with h5py.File(folder / "points" / "a.h5", "a") as f:
         del f["summary"]["swim_windows"]
-    assert mod.main([str(folder)]) == 1
+    assert mod.main([str(folder), "--every-run"]) == 1
     assert mod.main([str(tmp_path / "nowhere")]) == 1
 
 
