@@ -244,8 +244,8 @@ def summary(records, strain_spacing: float, time_spacing: float, pressure: float
 
 def text(s: dict) -> list[str]:
     """Lines for a run's closing summary: the contact + kinetic + swim reading at the window
-    the summary uses (``swim_window_used``) and the orientation correlation time (nothing when
-    the run had no windows)."""
+    the summary uses (``swim_window_used``; an active run only: a passive one has no swim
+    stress) and the orientation correlation time (nothing when the run had no windows)."""
     if "mu_ckw" not in s:
         return []
 
@@ -257,8 +257,8 @@ def text(s: dict) -> list[str]:
     tau_text = (f"{tau:.3g}" if math.isfinite(tau) else
                 f"beyond the longest window ({s['swim_windows'][-1]:.3g}); raise "
                 "run.swim_windows")
-    return [f"  swim stress over a strain of {w:.3g} (contact + kinetic + swim, "
+    swim = [f"  swim stress over a strain of {w:.3g} (contact + kinetic + swim, "
             f"{s['swim_records']} records): mu = {pm('mu_ckw')}, sigma_yy/P = "
             f"{pm('pressure_ckw')}, sigma_xx/P - 1 = {pm('delta_sigma_p_ckw')}, "
-            f"antisymmetric {pm('antisym_ckw')}",
-            f"  orientation correlation strain gamma_dot tau_e = {tau_text}"]
+            f"antisymmetric {pm('antisym_ckw')}"] if s.get("activity", 1.0) > 0 else []
+    return swim + [f"  orientation correlation strain gamma_dot tau_e = {tau_text}"]

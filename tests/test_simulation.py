@@ -69,7 +69,7 @@ def test_cli_run_writes_complete_file(tmp_path, capsys):
     assert rc == 0
     text = capsys.readouterr().out
     assert "mu" in text and "phi" in text and "noise floor" in text
-    assert "swim stress over a strain of 0.12" in text and "gamma_dot tau_e" in text
+    assert "swim stress" not in text and "gamma_dot tau_e" in text   # passive: no swim line
     summary = io.read_summary(out)
     for key in SUMMARY_KEYS:
         assert key in summary, key
