@@ -127,11 +127,17 @@ DRIFT_ALPHA = 0.01
 DRIFT_MIN_TAUS = 20.0
 
 
+CONSTANT_SPREAD = 1e-9    # a series whose spread is below this share of its size is constant
+# (the area fraction at constant volume: its sample means differ by the rounding of the
+# running sums they are taken from, about 1e-16 a sample of the run)
+
+
 def autocorrelation_time(values, window: float = 5.0) -> float:
     """Integrated autocorrelation time [samples] ``tau = 1 + 2 sum_{t >= 1} rho(t)`` (the
     variance of a mean of n samples is ``tau sigma^2 / n``), with Sokal's automatic window:
     the sum stops at the first lag ``M >= window * tau(M)``.  1 for uncorrelated samples;
-    NaN with fewer than 2 samples; a constant series gives 1."""
+    NaN with fewer than 2 samples; a series constant to rounding (:data:`CONSTANT_SPREAD`)
+    gives 1."""
     v = np.asarray(values, dtype=float)
     v = v[np.isfinite(v)]
     n = v.size
@@ -139,7 +145,7 @@ def autocorrelation_time(values, window: float = 5.0) -> float:
         return float("nan")
     x = v - v.mean()
     var = float(np.dot(x, x))
-    if var <= 0.0:
+    if var <= 0.0 or np.ptp(v) <= CONSTANT_SPREAD * max(1.0, float(np.max(np.abs(v)))):
         return 1.0
     size = 1 << (2 * n - 1).bit_length()
     f = np.fft.rfft(x, size)
@@ -177,8 +183,8 @@ def drift_test(values, parts: int = DRIFT_PARTS) -> dict:
     ``t_k = (m_k - m) / e_k``, is read as a t variable on (its blocks - 1) degrees of freedom
     and turned into the normal deviate ``z_k`` of the same tail probability (the errors come
     from a few blocks each); ``chi2 = sum_k z_k^2`` on ``parts - 1`` degrees of freedom.
-    Returns ``chi2``, ``p`` (its p-value; NaN when a part is too short to have an error) and
-    the part means ``means``."""
+    A series constant to rounding passes (``p`` = 1).  Returns ``chi2``, ``p`` (its p-value;
+    NaN when a part is too short to have an error) and the part means ``means``."""
     from scipy.stats import chi2 as chi2_dist
     from scipy.stats import norm
     from scipy.stats import t as t_dist
@@ -188,6 +194,10 @@ def drift_test(values, parts: int = DRIFT_PARTS) -> dict:
     nan = float("nan")
     out = dict(chi2=nan, p=nan, means=[])
     if v.size < parts * MIN_BLOCKS:
+        return out
+    if np.ptp(v) <= CONSTANT_SPREAD * max(1.0, float(np.max(np.abs(v)))):
+        # constant to rounding (the area fraction at constant volume): nothing drifts
+        out.update(chi2=0.0, p=1.0, means=[float(v.mean())] * parts)
         return out
     pieces = np.array_split(v, parts)
     stats_ = [correlated_average(p) for p in pieces]

@@ -56,6 +56,19 @@ def test_the_drift_test_sees_a_drift_and_an_excursion():
     assert np.mean(np.array(found) < stats.DRIFT_ALPHA) > 0.9
 
 
+def test_a_series_constant_to_rounding_does_not_drift():
+    """The area fraction at constant volume: the same number but for the last bits of each
+    sample's mean; a drift a millionth of its size is still seen."""
+    rng = np.random.default_rng(8)
+    phi = 0.76 * (1 + rng.choice([-1, 0, 1], 4000) * np.finfo(float).eps)
+    test = stats.drift_test(phi)
+    assert test["p"] == 1.0 and test["chi2"] == 0.0
+    verdict = steadiness.stationarity(dict(series(rng), phi=phi), 0.02)
+    assert verdict["stationary"], verdict["stationary_note"]
+    drift = 0.76 + 1e-6 * np.linspace(0, 1, 4000) + 1e-8 * rng.normal(size=4000)
+    assert stats.drift_test(drift)["p"] < stats.DRIFT_ALPHA
+
+
 def series(rng, n=5000, tau=5.0, shift=0.0):
     return {name: ar1(n, tau, rng) * 0.01 + base + shift * (np.arange(n) > n // 3)
             for name, base in (("mu", 0.3), ("phi", 0.8), ("delta_z", 0.1))}
