@@ -299,7 +299,7 @@ def restore_simulation(sim, state: dict):
     if h["preparation_result"] is not None:
         sim.preparation_result = {k: np.array(v) for k, v in h["preparation_result"].items()}
     sim.tracks = []
-    for meta, arr in zip(h["tracks"], state["tracks"]):
+    for cfg, meta, arr in zip(sim.configs, h["tracks"], state["tracks"]):
         t = Track(total_steps=meta["total_steps"], obs_every=meta["obs_every"],
                   frame_every=meta["frame_every"], kymo_every=meta["kymo_every"],
                   last_acc_steps=meta["last_acc_steps"], done=meta["done"],
@@ -310,8 +310,7 @@ def restore_simulation(sim, state: dict):
         t.last_acc = np.array(arr["last_acc"]) if meta["has_last_acc"] else None
         kept = {k[5:]: v for k, v in arr.items() if k.startswith("swim_")}
         # a checkpoint from before the windows: they start afresh at the resume
-        t.swim = (SwimWindows.from_state(kept) if kept
-                  else for_run(sim.configs[len(sim.tracks)].run))
+        t.swim = SwimWindows.from_state(kept) if kept else for_run(cfg.run)
         sim.tracks.append(t)
     sim.outputs = list(state["outputs"])
     sim.resume_rows = [r or {} for r in h["rows"]]

@@ -133,15 +133,20 @@ class Sampler:
     def _swim(sim, view, b: int, ck):
         """Push system b's sample into its swim-stress windows (:mod:`activegran.swim`)."""
         sw = sim.tracks[b].swim
-        if sw is None:
-            return None
-        rate, ly = float(view["shear_rate"][b]), float(view["ly"][b])
-        theta = view["theta"][b]
-        axes = np.stack([np.cos(theta), np.sin(theta)], axis=-1)
-        v = swim.lattice_velocities(view["u"][b], view["image"][b][:, 1], rate, ly)
-        return sw.push(float(view["clock"][1][b]), float(view["clock"][0][b]), view["r"][b],
-                       axes, v, rate, float(view["force_now"][b]),
-                       float(view["lx"][b]) * ly, ck)
+        return None if sw is None else push_swim(sw, view, b, ck)
+
+
+def push_swim(windows, view, b: int, ck):
+    """System b of an :func:`engine_view` pushed into its :class:`swim.SwimWindows`: the
+    unwrapped positions, the axes of its angles, the lattice velocities, the shear rate,
+    active force and area of the step; ``ck`` as :meth:`swim.SwimWindows.push` takes it."""
+    rate, ly = float(view["shear_rate"][b]), float(view["ly"][b])
+    theta = view["theta"][b]
+    axes = np.stack([np.cos(theta), np.sin(theta)], axis=-1)
+    v = swim.lattice_velocities(view["u"][b], view["image"][b][:, 1], rate, ly)
+    return windows.push(float(view["clock"][1][b]), float(view["clock"][0][b]), view["r"][b],
+                        axes, v, rate, float(view["force_now"][b]),
+                        float(view["lx"][b]) * ly, ck)
 
 
 @dataclass

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from activegran import swim
-from activegran.operations import engine_view
+from activegran.operations import engine_view, push_swim
 from tests.conftest import make_engine
 
 M = math.pi / 4          # a unit disk's mass
@@ -149,13 +149,8 @@ def test_the_engines_circling_disk_gives_the_closed_form():
             e.advance(steps)
         view = engine_view(e)
         th = view["theta"][0]
-        ax = np.stack([np.cos(th), np.sin(th)], axis=-1)
-        axes.append(ax)
-        v = swim.lattice_velocities(view["u"][0], view["image"][0][:, 1], 0.0,
-                                    float(view["ly"][0]))
-        sw.push(float(view["clock"][1][0]), 0.0, view["r"][0], ax, v, 0.0,
-                float(view["force_now"][0]), float(view["lx"][0] * view["ly"][0]),
-                None if k == 0 else np.zeros(4))
+        axes.append(np.stack([np.cos(th), np.sin(th)], axis=-1))
+        push_swim(sw, view, 0, None if k == 0 else np.zeros(4))
     assert float(view["clock"][1][0]) * OMEGA > 2 * math.pi      # more than a turn
     rec = sw.records[-1]
     for j in range(1, windows + 1):
