@@ -27,7 +27,7 @@ from pathlib import Path
 
 import numpy as np
 
-from . import __version__, steadiness
+from . import __version__, capacity, steadiness
 from .io import RunFileError, _h5py, as_str
 
 CHECKPOINT_SCHEMA = 1   # the format written; every format up to it is read
@@ -277,6 +277,9 @@ def load_simulation(cls, path, threads=None):
     except ValueError as exc:  # TOMLDecodeError or ConfigError
         raise RunFileError(f"{path}: its config is not valid here ({exc})") from None
     sim = cls(configs, threads=threads)
+    width = np.asarray(state["engine"].get("nb", np.zeros((0, 0, 0)))).shape[-1]
+    if width > sim.engine.neighbours.C:   # the run's rows had grown (activegran.capacity)
+        capacity.regrow(sim, width)
     try:
         sim.engine.restore(engine_state(state, sim.engine.fields()))
     except ValueError as exc:

@@ -145,7 +145,7 @@ class EngineSection:
                            "every system (auto: by batch and system size, then by timing both "
                            "on the CPU; docs/performance.md)")
     skin: float = _p(0.3, lo=0.0, lo_open=True, hi=5.0, doc="Verlet skin [d]")
-    neighbour_capacity: int = _p(16, lo=4, hi=1024, doc="neighbour slots per grain")
+    neighbour_capacity: int = _p(16, lo=4, hi=1024, doc="neighbour slots a grain at first (they grow)")
     histogram_bins: int = _p(36, lo=4, hi=3600, doc="bins of the orientation histograms")
 
 

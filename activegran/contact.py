@@ -158,7 +158,7 @@ def pair_force(law, share, dr, radius_i, radius_j, du, dp, wi, wj, mi, mj, xi, d
     sliding, overlap delta)``: the torques on i and j are ``-a_i f_t`` and ``-a_j f_t``
     (handed out as the products, which the caller subtracts; the force on j is ``-f_ij``).
     The engine calls it with i the lower-numbered grain of the pair, whichever grain asks
-    (:meth:`activegran.forces.ForcePhase._pair`).
+    (:meth:`activegran.forces.Forces._pair`).
     """
     dist2 = dr.norm_sqr()
     touch = radius_i + radius_j

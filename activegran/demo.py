@@ -147,8 +147,8 @@ class DemoLoop:
         if not self.paused:
             before, steps_before = engine.running_sums()
             engine.advance(self.steps_per_frame)
-            self.sim.check_health(stage="demo")
-            after, steps_after = engine.running_sums()
+            self.sim.check_health(stage="demo")   # (may move it to wider rows: same sums)
+            after, steps_after = self.sim.engine.running_sums()
             mean = interval_mean(before[0], steps_before[0], after[0], steps_after[0])
             if mean is not None:
                 self._readout = self._readout_from(mean)

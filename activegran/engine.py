@@ -1,37 +1,23 @@
 """The numerical core: B independent sheared systems advanced in the same launches.
 
-Fields all carry a leading system axis ``b``.  :meth:`Engine.advance` makes
-velocity-Verlet steps of every running system, each step in this order, in one of two ways
-(same numbers, bit for bit): with ``parallel = "systems"`` one parallel loop hands each thread
-whole systems, which it takes through the phases for many steps in one launch; with
-``"grains"`` the threads take every phase together, each its share of the grains of every
-system, on the CPU in one launch of many steps with a gate between phases
-(:meth:`Engine._advance_together`), on CUDA one launch a step, each numbered phase one
-top-level loop:
-
-1. per system (:meth:`Engine._box`, rules in :mod:`activegran.control`): locostat
-   correction from the last step's centre-of-mass velocity; barostat box rate from the
-   last step's stress; new box lengths, Lees-Edwards offset (rate ``gamma_dot * L_y(t)``),
-   strain and time; active-force amplitude (abrupt or ramped onset)
-2. per grain (:meth:`Engine._drift`): half kick, drift, affine rescale of positions with
-   the box; non-affine displacement since the last neighbour build
-3. per system (:meth:`NeighbourList.decide`): rebuild decision from the skin criterion
-4. per grain, systems that rebuild (:meth:`NeighbourList.bin`): Lees-Edwards wrap
-   (position shift and velocity jump), then the cell grid
-5. and 6. per block of grains (:meth:`Engine._forces`, the law in :mod:`activegran.contact`):
-   in systems that rebuild, the Verlet lists with their stored images, tangential history
-   carried over (:meth:`NeighbourList.build`); then contact forces (each pair as its lower
-   grain sees it: once, by one thread, in ``systems``; from both sides in ``grains``, each
-   grain writing only its own force, torque and history: no float atomics), active force,
-   second half kick, per-block partial sums of stress, contacts, momentum and kinetic stress
-7. per system (:meth:`Engine._totals`): totals of the partial sums in a fixed order
-   (deterministic for any thread count), instantaneous observables and their running sums.
+An :class:`Engine` composes its parts over one :class:`~activegran.state.State` (every field
+carries a leading system axis ``b``): the controls (:class:`activegran.control.Controls`), the
+integrator (:class:`activegran.integrator.Integrator`), the neighbour list
+(:class:`activegran.neighbours.NeighbourList`) with the cell's wraps (:mod:`activegran.cell`),
+the forces (:class:`activegran.forces.Forces`), the observation
+(:class:`activegran.observation.Observation`) and, for the ``grains`` form on the CPU, the
+gates (:class:`activegran.gates.Gates`, with :class:`activegran.gates.FormWatch` choosing the
+form).  It runs the phases of a step in the one order of :data:`activegran.step.STEP`, in
+one of two forms (same numbers, bit for bit): with ``parallel = "systems"`` one parallel loop
+hands each thread whole systems, which it takes through the phases for many steps in one
+launch; with ``"grains"`` the threads take every phase together, each its share of the
+grains of every system, on the CPU in one launch of many steps with a gate between phases
+(:meth:`Engine._advance_gated`), on CUDA one launch a step, each phase one top-level loop.
 
 Nothing here knows about files, pictures or configs: the Simulation passes plain numbers
 in (:class:`EngineParameters`).  Taichi is started on first use (an Engine), not at import.
 """
 
-import math
 import warnings
 from dataclasses import dataclass
 
@@ -40,15 +26,29 @@ import taichi as ti
 
 from . import backend, cell
 from .config import PARALLEL
-from .contact import elastic_energy_half, law_from
-from .gates import SYNC_ARRIVED, SYNC_RELEASED, FormWatch, gate_tasks
-from .neighbours import FLAG_CELL_OVERFLOW, FLAG_NEIGHBOUR_OVERFLOW  # noqa: F401 (API)
+from .control import Controls
+from .forces import Forces
+from .gates import FormWatch, Gates, gate_tasks
+from .integrator import Integrator
+from .neighbours import FLAG_CELL_OVERFLOW, FLAG_NEIGHBOUR_OVERFLOW, NeighbourList  # noqa: F401 (API)
 from .observables import INSTANT  # noqa: F401 (API)
-from .phases import MODE_COMPRESS, MODE_SHEAR, NQ, NRAW, Phases, Q, R, loop_chunk, time_step_in  # noqa: F401
+from .observation import Observation
+from .state import MODE_COMPRESS, MODE_SHEAR, NQ, NRAW, Q, R, State, time_step_in  # noqa: F401
+from .step import BLOCK, GRAIN, STEP, stages
 
 # Engine.advance: at most this many steps, and grain-steps a thread, a launch
 STEPS_PER_LAUNCH = 256
 GRAINS_PER_LAUNCH = 2_000_000
+
+HEAD, STAGES, TAIL = stages(STEP)   # the step as the gated form runs it
+TOTALS = next(p for p in STEP if p.name == "totals")
+
+
+def loop_chunk(iterations: int, threads: int, grains: int = 1) -> int:
+    """Iterations (of ``grains`` grains each) a thread takes of a parallel loop: one contiguous
+    chunk each, at least 512 grains (Taichi's own CPU loop splitting, which backend.init
+    switches off, did the same)."""
+    return max(-(-512 // grains), -(-iterations // max(1, threads)))
 
 
 @dataclass(frozen=True)
@@ -122,19 +122,53 @@ def array_shape(field) -> tuple:
 
 
 @ti.data_oriented
-class Engine(Phases):
-    """``systems`` x ``particles`` grains: the state and phases of :class:`Phases`, the
-    kernels that run them (:meth:`advance`, :meth:`refresh`, :meth:`observe`) and the
-    whole-state :meth:`snapshot` / :meth:`restore` of checkpoints."""
+class Engine:
+    """``systems`` x ``particles`` grains: the state (:attr:`state`; its fields, sizes and
+    host-side methods read as the engine's too: ``engine.x`` is ``engine.state.x``,
+    ``engine.instant()`` is :meth:`State.instant`), the parts that act on it, the kernels that
+    run a step's phases (:meth:`advance`, :meth:`refresh`) and the whole-state
+    :meth:`snapshot` / :meth:`restore` of checkpoints."""
 
     def __init__(self, systems: int, particles: int, params: EngineParameters):
         backend.ensure()   # Taichi on first use (on the arch and threads asked for before)
-        self.parallel = choose_parallel(params.parallel, int(systems), int(particles))
-        super().__init__(systems, particles, params)
+        B, N = int(systems), int(particles)
+        self.B, self.N = B, N
+        self.params = params
+        self.parallel = choose_parallel(params.parallel, B, N)
+        self.state = s = State(B, N, time_step=params.time_step,
+                               histogram_bins=params.histogram_bins, block_size=params.block_size)
+        self.neighbours = NeighbourList(
+            s, capacity=params.neighbour_capacity, skin=params.skin,
+            max_diameter=params.max_diameter, min_diameter=params.min_diameter,
+            max_box=params.max_box)
+        s.place_record()
+        self.controls = Controls(s, params.pressure)
+        self.integrator = Integrator(s, self.neighbours)
+        self.forces = Forces(s, self.neighbours, self.integrator)
+        self.observation = Observation(s, self.neighbours)
+        # the "grains" loops on the CPU: one chunk of grains (blocks) a thread (backend.init)
+        self.threads = backend.cpu_threads() if backend.current_arch() == "cpu" else 0
+        self.chunk = {GRAIN: loop_chunk(B * N, self.threads),
+                      BLOCK: loop_chunk(B * s.NB, self.threads, s.BS)}
+        self.gates = Gates(B, N, s.NB, self.threads)
+        s.set_law(params.normal_stiffness, params.tangential_stiffness, params.friction,
+                  params.damping_ratio, params.lever_arm)
         # auto chose the gates on the CPU: launch them or one thread a system, whichever is
         # faster on the machine now (FormWatch; the same numbers either way)
         self.watch = (FormWatch() if params.parallel == "auto" and self.parallel == "grains"
                       and self.threads > 0 else None)
+
+    def __getattr__(self, name):
+        # only for names the engine itself lacks: the state's fields, sizes and methods
+        state = self.__dict__.get("state")
+        if state is None or name.startswith("__"):
+            raise AttributeError(name)
+        return getattr(state, name)
+
+    @property
+    def tasks(self) -> int:
+        """The tasks (threads) of a gated ``grains`` launch."""
+        return self.gates.tasks
 
     def advance(self, steps: int = 1):
         """``steps`` velocity-Verlet steps of every running system.
@@ -143,7 +177,7 @@ class Engine(Phases):
         one parallel loop hands each thread whole systems to step on their own (every phase of
         one system, serially, for every step): no thread hand-off between phases and one
         launch for many steps.  ``"grains"``: on the CPU launches of as many steps, the
-        threads taking each phase together (:meth:`_advance_together`); on CUDA one launch a
+        threads taking each phase together (:meth:`_advance_gated`); on CUDA one launch a
         step, each phase a loop over every grain of every system.  All give the same numbers
         bit for bit, so where ``auto`` chose ``grains`` on the CPU, :attr:`watch` launches
         whichever of the two CPU forms is faster on the machine now.
@@ -156,10 +190,10 @@ class Engine(Phases):
         # launches of at most ~0.3 s (one thread steps ~7e6 grains/s): a launch cannot be
         # interrupted, and Ctrl-C waits for it
         per_thread = {"systems": -(-self.B // max(1, self.threads)) * self.N,
-                      "grains": self.share_grains}
+                      "grains": self.gates.share_grains}
         most = {f: max(1, min(STEPS_PER_LAUNCH, GRAINS_PER_LAUNCH // p))
                 for f, p in per_thread.items()}
-        launches = {"systems": self._advance_systems, "grains": self._advance_together}
+        launches = {"systems": self._advance_systems, "grains": self._advance_gated}
         while steps > 0:
             form, cap = (self.watch.plan() if self.watch is not None
                          else (self.parallel, None))
@@ -175,143 +209,183 @@ class Engine(Phases):
         self.advance(1)
 
     def set_system(self, b: int, **kw):
-        """:meth:`Phases.set_system`; a watch times both forms afresh (the step changed)."""
-        super().set_system(b, **kw)
+        """Per-system numbers: shear_rate, force_target, ramp_strain, baro_coef,
+        baro_total, loco_time, mode, running. A passive system's axes are not turned (its
+        angles are): switching its activity on sets them from the angles.  A watch times both
+        forms afresh (the step changed)."""
+        switched_on = kw.get("force_target", 0.0) != 0.0 and self.state.force_target[b] == 0.0
+        for key, value in kw.items():
+            getattr(self.state, key)[b] = value
+        if switched_on:
+            self.set_axes(b)
         if self.watch is not None:
             self.watch.restart()
 
+    def set_law(self, *args, **kw):
+        """:meth:`State.set_law`."""
+        self.state.set_law(*args, **kw)
+
+    def observe(self):
+        """Orientation histograms and elastic energy halves (:meth:`Observation.observe`)."""
+        self.observation.observe()
+
+    # ------------------------------------------------------------------ the step's phases
+    @ti.func
+    def _system_phase(self, p: ti.template(), b, rebuild: ti.template()):
+        """Per-system phase ``p`` of system b (``rebuild``: the lists rebuilt whatever the
+        skin)."""
+        if ti.static(p.name == "controls"):
+            self.controls.controls(b)
+        elif ti.static(p.name == "rebuild_decision"):
+            cell.decide(self.state, self.neighbours, b, rebuild)
+        elif ti.static(p.name == "totals"):
+            self.observation.totals(b)
+        else:
+            ti.static_assert(False, f"no per-system phase {p.name}")
+
+    @ti.func
+    def _item_phase(self, p: ti.template(), b, k, advance: ti.template()):
+        """Per-grain phase ``p`` of grain k of system b, or per-block phase of its block k
+        (``advance``: a real step, not the forces at the present state)."""
+        if ti.static(p.name == "kick_drift"):
+            self.integrator.kick_drift(b, k)
+        elif ti.static(p.name == "wrap_and_bin"):
+            cell.bin_grain(self.state, self.neighbours, b, k)
+        elif ti.static(p.name == "lists_forces_kick"):
+            self.forces.block(b, k, advance)
+        else:
+            ti.static_assert(False, f"no per-grain phase {p.name}")
+
+    @ti.func
+    def _in_system(self, p: ti.template(), b):
+        """Phase ``p`` of a real step on the whole of system b, by one thread (the forces
+        each pair once: :meth:`Forces.system`)."""
+        if ti.static(p.serial):
+            self._system_phase(p, b, False)
+        elif ti.static(p.name == "lists_forces_kick"):
+            self.forces.system(b)
+        elif ti.static(p.over == GRAIN):
+            if ti.static(not p.rebuild_only) or self.neighbours.need_rebuild[b]:
+                for i in range(self.N):
+                    self._item_phase(p, b, i, True)
+        else:
+            for blk in range(self.state.NB):
+                self._item_phase(p, b, blk, True)
+
+    @ti.func
+    def _chunk(self, p: ti.template(), advance: ti.template(), t, size: ti.template()):
+        """Items ``t * size`` on (``size`` of them, cut at the end) of per-grain (per-block)
+        phase ``p`` over every system."""
+        per = ti.static(self.N if p.over == GRAIN else self.state.NB)
+        items = ti.static(self.B * per)
+        lo = ti.min(t * size, items)
+        for k in range(lo, ti.min(lo + size, items)):
+            self._item_phase(p, k // per, k % per, advance)
+
+    @ti.func
+    def _each(self, p: ti.template(), rebuild: ti.template(), advance: ti.template()):
+        """Phase ``p`` over every system as one top-level loop: a per-system phase serially
+        (B numbers), a per-grain one in parallel (on the CPU one contiguous chunk a thread:
+        backend.init)."""
+        if ti.static(p.serial):
+            ti.loop_config(serialize=True)
+            for b in range(self.B):
+                self._system_phase(p, b, rebuild)
+        elif ti.static(self.threads > 0):
+            ti.loop_config(block_dim=1)
+            for t in range(self.threads):
+                self._chunk(p, advance, t, self.chunk[p.over])
+        else:
+            per = ti.static(self.N if p.over == GRAIN else self.state.NB)
+            for k in range(self.B * per):
+                self._item_phase(p, k // per, k % per, advance)
+
+    @ti.func
+    def _gate(self, passed, serial: ti.template()):
+        """Wait until every task of the launch has arrived here; the last to arrive first runs
+        the per-system phases ``serial`` on every system (each phase on every system before
+        the next, so that each reads the last one's results from memory), then lets them all
+        go.  ``passed``: the gates this task has passed in the launch (the same for every
+        task), returned plus one."""
+        if self.gates.arrive(passed):
+            for p in ti.static(serial):
+                for b in range(self.B):
+                    self._system_phase(p, b, False)
+            self.gates.release()
+        else:
+            self.gates.wait(passed)
+        return passed + 1
+
     @ti.kernel
     def _advance_systems(self, steps: ti.i32):
+        """``steps`` steps, each thread stepping whole systems through every phase."""
         ti.loop_config(block_dim=1)   # one system a task: the threads share out the systems
         for b in range(self.B):
             for _ in range(steps):
-                self._box(b)
-                for i in range(self.N):
-                    self._drift(b, i)
-                cell.decide(self, b, False)
-                if self.neighbours.need_rebuild[b]:
-                    for i in range(self.N):
-                        cell.bin_grain(self, b, i)
-                self._forces_once(b)
-                self._totals(b)
+                for p in ti.static(STEP):
+                    self._in_system(p, b)
 
     @ti.kernel
-    def _advance_together(self, steps: ti.i32):
+    def _advance_gated(self, steps: ti.i32):
         """``steps`` steps of every system in one launch on the CPU, the threads together on
         every phase: one task a thread, each taking its share of the grains of a per-grain
-        phase, and a gate between phases (:meth:`~activegran.gates.Gates._gate`), where the
-        last task to arrive runs the per-system phases.  Two gates a step (three in a
-        rebuild), and no return to Taichi's thread pool between phases (its hand-offs cost a
-        step of one launch a step about as much as 20000 grain-steps).  The phases' order is that of
-        :meth:`_advance_systems`: box, [drift, decide, bin, forces, totals, box] per step, the
-        totals and box of consecutive steps run together."""
-        self.sync[SYNC_ARRIVED] = 0
-        self.sync[SYNC_RELEASED] = 0
-        self._phase_box()
+        phase, and a gate between per-grain phases, where the last task to arrive runs the
+        per-system phases between them (:func:`activegran.step.stages`; the end of a step and
+        the beginning of the next at one gate).  A phase that works only where lists are
+        rebuilt, and its gate, are skipped in a step where no system rebuilds.  No return to
+        Taichi's thread pool between phases (its hand-offs cost a step of one launch a step
+        about as much as 20000 grain-steps)."""
+        self.gates.reset()
+        for p in ti.static(HEAD):
+            self._each(p, False, True)
         ti.loop_config(block_dim=1)
-        for t in range(self.tasks):
+        for t in range(self.gates.tasks):
             passed = 0
             for s in range(steps):
-                self._share("drift", True, t)
-                passed = self._gate(passed, "decide")
-                if self._any_rebuild():   # the same answer on every task
-                    self._share("bin", False, t)
-                    passed = self._gate(passed, "")
-                self._share("forces", True, t)
-                if s < steps - 1:
-                    passed = self._gate(passed, "box")
-        self._phase_totals()
+                for stage in ti.static(STAGES):
+                    size = ti.static(self.gates.share_grains if stage.phase.over == GRAIN
+                                     else self.gates.share_blocks)
+                    if ti.static(stage.phase.rebuild_only):
+                        if self.neighbours.any_rebuild():   # the same answer on every task
+                            self.gates.stall(t)
+                            self._chunk(stage.phase, True, t, size)
+                            passed = self._gate(passed, stage.after)
+                    else:
+                        self.gates.stall(t)
+                        self._chunk(stage.phase, True, t, size)
+                        if ti.static(not stage.last):
+                            passed = self._gate(passed, stage.after)
+                        elif s < steps - 1:
+                            passed = self._gate(passed, TAIL + HEAD)
+        for p in ti.static(TAIL):
+            self._each(p, False, True)
 
     @ti.kernel
     def _step_grains(self):
-        self._phase_box()
-        self._phase_drift()
-        self._phase_decide(False)
-        self._phase_bin()
-        self._phase_forces(True)
-        self._phase_totals()
+        """One step, each phase one loop over every system (the ``grains`` form on CUDA)."""
+        for p in ti.static(STEP):
+            self._each(p, False, True)
 
     @ti.kernel
     def refresh(self):
-        """Rebuild the lists and re-evaluate forces at the present state (no motion); the
-        body axes from the angles (call it after setting theta from outside)."""
-        self._set_axes()
-        self._phase_decide(True)
-        self._phase_bin()
-        self._phase_forces(False)
-        self._phase_totals()
+        """Rebuild the lists and re-evaluate forces at the present state: the step's phases
+        that do not move anything, the lists rebuilt whatever the skin; the body axes from the
+        angles first (call it after setting theta from outside)."""
+        for b, i in ti.ndrange(self.B, self.N):
+            self.state.set_axis(b, i)
+        for p in ti.static(STEP):
+            if ti.static(not p.moves):
+                self._each(p, True, False)
 
     @ti.kernel
     def compute_totals(self):
-        self._phase_totals()
+        self._each(TOTALS, False, False)
 
     @ti.kernel
-    def reset_accumulators(self):
-        for b, q in ti.ndrange(self.B, self.nq):
-            self.acc[b, q] = 0.0
-        for b in range(self.B):
-            self.acc_steps[b] = 0
-
-    @ti.kernel
-    def observe(self):
-        """Orientation histograms (e vs x, e vs v) and elastic energy halves."""
-        bins = self.nbins
-        for b, k in ti.ndrange(self.B, bins):
-            self.hist_x[b, k] = 0
-            self.hist_v[b, k] = 0
-        for b, blk in ti.ndrange(self.B, self.NB):
-            energy = ti.cast(0.0, ti.f64)   # sums in f64 whatever the precision
-            rate = self.shear_rate[b]
-            law = law_from(self.law_constants)
-            box = self.neighbours.box(b)
-            vcm = ti.Vector([self.inst[b, Q.velocity_cm_x], self.inst[b, Q.velocity_cm_y]])
-            two_pi = 2.0 * math.pi
-            for i in range(blk * self.BS, ti.min((blk + 1) * self.BS, self.N)):
-                th = self.theta[b, i]
-                a = th - two_pi * ti.floor(th / two_pi)
-                kx = ti.min(ti.cast(a / two_pi * bins, ti.i32), bins - 1)
-                ti.atomic_add(self.hist_x[b, kx], 1)
-                v = self.u[b, i] - vcm
-                v[0] -= rate * self.x[b, i][1]
-                if v.norm_sqr() > 0.0:
-                    e = ti.Vector([ti.cos(th), ti.sin(th)])
-                    ang = ti.atan2(e[0] * v[1] - e[1] * v[0], e.dot(v))  # angle from e to v
-                    kv = ti.min(ti.cast((ang + math.pi) / two_pi * bins, ti.i32), bins - 1)
-                    ti.atomic_add(self.hist_v[b, kv], 1)
-                # elastic energy, half of each contact from each side
-                for k in range(self.neighbours.nb_n[b, i]):
-                    j, dr, _ = self.neighbours.pair(b, i, k, self.x[b, i], box)
-                    ov = 0.5 * (self.diameter[b, i] + self.diameter[b, j]) - dr.norm()
-                    if ov > 0.0:
-                        energy += elastic_energy_half(law, ov, self.neighbours.xi[b, i, k])
-            self.obs_partial[b, blk, 0] = energy
-
-    @ti.kernel
-    def init_system_sums(self):
-        for b in range(self.B):
-            a = ti.cast(0.0, ti.f64)   # sums in f64 whatever the precision
-            m = ti.cast(0.0, ti.f64)
-            for i in range(self.N):
-                a += 0.25 * math.pi * self.diameter[b, i] ** 2
-                m += self.mass[b, i]
-            self.area_grains[b] = a
-            self.total_mass[b] = m
-
-    @ti.kernel
-    def add_affine_profile(self, b: ti.i32, rate: ti.f64):
-        """u_x += gamma_dot y (shear starts from the affine profile)."""
+    def set_axes(self, b: ti.i32):
+        """The body axes of system b from its angles."""
         for i in range(self.N):
-            self.u[b, i][0] += ti.cast(rate * self.x[b, i][1], self.real)
-
-    @ti.kernel
-    def rescale_cell(self, b: ti.i32, factor: ti.f64):
-        """Every length of system b times ``factor`` about the cell's centre, affinely: the
-        positions and the box (velocities and spins kept; the lists rebuilt by the next
-        :meth:`refresh`)."""
-        for i in range(self.N):
-            self.x[b, i] = self.x[b, i] * factor
-        self.lx[b] = self.lx[b] * factor
-        self.ly[b] = self.ly[b] * factor
+            self.state.set_axis(b, i)
 
     @ti.kernel
     def start_clock(self, b: ti.i32):
@@ -326,17 +400,12 @@ class Engine(Phases):
             self.x_start[b, i] = self.x[b, i]
 
     # ------------------------------------------------------------------ checkpoints
-    SCRATCH = ("sync", "pair_stress")   # not state: rewritten before they are read
-
     def fields(self) -> dict:
-        """Every Taichi field of the engine and its neighbour list by attribute name:
-        together, its whole state (names as before the neighbour list had its own class, so
-        older checkpoints restore)."""
-        from taichi.lang.field import Field
-
-        own = {k: v for k, v in vars(self).items()
-               if isinstance(v, Field) and k not in self.SCRATCH}
-        return {**own, **self.neighbours.fields()}
+        """The fields of the state and of the neighbour list by attribute name: together, the
+        engine's whole state (what a checkpoint holds: :data:`activegran.checkpoint.ENGINE_FIELDS`).
+        The parts' scratch (the gate counts, the once traversal's stress sums) is rewritten
+        before it is read."""
+        return {**self.state.fields(), **self.neighbours.fields()}
 
     def renew(self, params: EngineParameters):
         """Back to the state of a new Engine of this shape (:func:`activegran.pool.shape`)
@@ -347,10 +416,9 @@ class Engine(Phases):
             self._zero_state(tuple(self.fields().values()))   # one kernel, not one a field
         self.neighbours.forget_mirrors()
         self.params = params
-        self.set_law(params.normal_stiffness, params.tangential_stiffness, params.friction,
-                     params.damping_ratio, params.lever_arm)
-        self.dt = time_step_in(params.time_step, self.real)
-        self.time_step[None] = self.dt
+        self.state.set_law(params.normal_stiffness, params.tangential_stiffness, params.friction,
+                           params.damping_ratio, params.lever_arm)
+        self.state.set_time_step(params.time_step)
         if self.watch is not None:
             self.watch.restart()
 
@@ -381,26 +449,3 @@ class Engine(Phases):
                                  f"{shape}: not a checkpoint of this batch")
             load(f, a)
         self.neighbours.forget_mirrors()
-
-    def elastic_energy(self) -> np.ndarray:
-        return self.obs_partial.to_numpy()[:, :, 0].sum(axis=1)
-
-    def running_sums(self) -> tuple[np.ndarray, np.ndarray]:
-        """The per-step observables (:data:`activegran.observables.INSTANT`) summed since the
-        last reset, (B, columns), and the steps summed, (B,):
-        :func:`activegran.observables.interval_mean` of two readings is the mean between."""
-        return self.acc.to_numpy(), self.acc_steps.to_numpy()
-
-    def largest_overlap(self) -> np.ndarray:
-        """Largest overlap delta [d] seen so far, per system."""
-        return self.max_overlap.to_numpy()
-
-    def unwrapped_positions(self) -> np.ndarray:
-        """(B, N, 2) positions on the image lattice that moves with the flow (the active
-        virial's): x + n_x (L_x, 0) + n_y (D, L_y), D the unwrapped Lees-Edwards offset."""
-        n = self.image.to_numpy().astype(float)
-        lx, ly = self.lx.to_numpy()[:, None], self.ly.to_numpy()[:, None]
-        d = self.offset.to_numpy()[:, None] + self.offset_wraps.to_numpy()[:, None] * lx
-        x = self.x.to_numpy()
-        return np.stack([x[..., 0] + n[..., 0] * lx + n[..., 1] * d,
-                         x[..., 1] + n[..., 1] * ly], axis=-1)

@@ -1,4 +1,4 @@
-"""The gates of a "grains" launch on the CPU (:meth:`activegran.engine.Engine._advance_together`):
+"""The gates of a "grains" launch on the CPU (:meth:`activegran.engine.Engine._advance_gated`):
 the threads take every phase of a step together, one task a thread, each its even share of the
 grains of every system, and wait for each other at a gate between phases, where the last to
 arrive runs the per-system phases.  Many steps go in one launch, with no return to Taichi's
@@ -22,13 +22,11 @@ import time
 
 import taichi as ti
 
-from . import cell
-
-# the gate counters' slots in Gates.sync (Engine._advance_together): arrivals and releases,
+# the gate counters' slots in Gates.sync: arrivals and releases,
 # each in a cache line of its own
 SYNC_SPARE, SYNC_ARRIVED, SYNC_RELEASED, SYNC_SLOTS = 0, 16, 32, 48
 
-# the fewest grains a task of a "grains" launch on the CPU takes (Engine._advance_together):
+# the fewest grains a task of a "grains" launch on the CPU takes:
 # below it the gates cost more than a thread gains (docs/performance.md, "How the threads
 # share the work")
 GATE_SHARE = 400
@@ -49,16 +47,19 @@ def gate_tasks(systems: int, particles: int, threads: int) -> int:
     return max(1, min(int(threads), usable_cores(), systems * particles // GATE_SHARE))
 
 
+@ti.data_oriented
 class Gates:
-    """The tasks, shares and gates of a "grains" launch (a mixin of
-    :class:`activegran.phases.Phases`: it reads the engine's B, N, NB, threads and phases)."""
+    """The tasks, shares and gate counts of a "grains" launch on the CPU over B systems of N
+    grains (NB blocks each) with ``threads`` threads.  The engine runs the phases; a gate here
+    is :meth:`arrive`, then :meth:`release` by the last task to arrive (after it ran the
+    per-system phases) or :meth:`wait` by the others."""
 
-    def setup_gates(self, B, N):
+    def __init__(self, B, N, NB, threads):
         # one task a thread (at least GATE_SHARE grains each), each an even share of every
         # per-grain phase
-        self.tasks = gate_tasks(B, N, self.threads)
+        self.tasks = gate_tasks(B, N, threads)
         self.share_grains = -(-B * N // self.tasks)
-        self.share_blocks = -(-B * self.NB // self.tasks)
+        self.share_blocks = -(-B * NB // self.tasks)
         # for the tests of the gates: task t spins t * stagger times before each share, so that
         # a missing gate shows as a task reading what another has not written yet
         self.stagger = int(os.environ.get("ACTIVEGRAN_STAGGER", "0"))
@@ -72,49 +73,38 @@ class Gates:
                                    "it there, or use engine.parallel = systems")
 
     @ti.func
-    def _share(self, phase: ti.template(), advance: ti.template(), t):
-        """Task t's even share of a per-grain phase over every system (blocks of grains:
-        "forces"), in a launch of :meth:`Engine._advance_together`."""
+    def reset(self):
+        self.sync[SYNC_ARRIVED] = 0
+        self.sync[SYNC_RELEASED] = 0
+
+    @ti.func
+    def stall(self, t):
+        """Task t held back before its share (``ACTIVEGRAN_STAGGER``; nothing otherwise)."""
         if ti.static(self.stagger > 0):
             for _ in range(t * self.stagger):
                 ti.atomic_add(self.sync[SYNC_SPARE], 0)
-        self._chunk(phase, advance, t, self.share_grains, self.share_blocks)
 
     @ti.func
-    def _gate(self, passed, serial: ti.template()):
-        """Wait until every task of the launch has arrived here; the last to arrive first runs
-        the per-system phase ``serial`` ("box": the totals of this step, then the box of the
-        next; "decide"; "": none) on every system, then lets them all go.  ``passed``: the
-        gates this task has passed in the launch (the same for every task), returned plus
-        one.  Each task runs on a thread of its own (one task a thread, and Taichi's pool hands
-        a thread a new task only when its task has ended, which none does before the last
-        gate), so the spin cannot wait for a task that has not started.  The atomics are
-        sequentially consistent: what a task wrote before arriving, and the serial phase, are
-        seen by every task after leaving.  Arrivals and releases are counted in two cache
-        lines, the waiting tasks reading only the second."""
-        if ti.atomic_add(self.sync[SYNC_ARRIVED], 1) == (passed + 1) * self.tasks - 1:
-            if ti.static(serial == "box"):
-                # the totals of every system, then the box of every system: two loops, so
-                # that each box reads its system's totals from memory
-                for b in range(self.B):
-                    self._totals(b)
-                for b in range(self.B):
-                    self._box(b)
-            elif ti.static(serial == "decide"):
-                for b in range(self.B):
-                    cell.decide(self, b, False)
-            ti.atomic_add(self.sync[SYNC_RELEASED], 1)
-        else:
-            while ti.atomic_or(self.sync[SYNC_RELEASED], 0) <= passed:
-                pass
-        return passed + 1
+    def arrive(self, passed):
+        """A task arrives at its gate number ``passed`` of the launch (the same for every
+        task): whether it is the last to."""
+        return ti.atomic_add(self.sync[SYNC_ARRIVED], 1) == (passed + 1) * self.tasks - 1
 
     @ti.func
-    def _any_rebuild(self):
-        r = 0
-        for b in range(self.B):
-            r |= self.neighbours.need_rebuild[b]
-        return r
+    def release(self):
+        ti.atomic_add(self.sync[SYNC_RELEASED], 1)
+
+    @ti.func
+    def wait(self, passed):
+        """Spin until the last task has released gate ``passed``.  Each task runs on a thread
+        of its own (one task a thread, and Taichi's pool hands a thread a new task only when
+        its task has ended, which none does before the last gate), so the spin cannot wait for
+        a task that has not started.  The atomics are sequentially consistent: what a task
+        wrote before arriving, and what the last one ran, are seen by every task after
+        leaving.  Arrivals and releases are counted in two cache lines, the waiting tasks
+        reading only the second."""
+        while ti.atomic_or(self.sync[SYNC_RELEASED], 0) <= passed:
+            pass
 
 
 class FormWatch:

@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from . import geometry
+from . import capacity, geometry
 
 MAX_OVERLAP = 0.05                      # [d]: far from the rigid limit (k_n = 1e4 P: ~1e-4)
 RUNAWAY_PHI = (0.01, 0.95)              # area fractions outside: the box exploded or collapsed
@@ -31,9 +31,10 @@ def check(engine, skip=()) -> dict[int, str]:
             continue
         if flags[b] & FLAG_NEIGHBOUR_OVERFLOW:
             grain, _ = e.neighbours.most_listed(b)
-            found[b] = (f"grain {grain} has more than "
-                        f"engine.neighbour_capacity = {e.neighbours.C} neighbours: raise it, "
-                        f"or the packing collapsed (time step too large?)")
+            found[b] = (f"grain {grain} has more than {e.neighbours.C} listed neighbours "
+                        f"(rows grow past {capacity.GROW_AT:.0%} full: this one overflowed "
+                        f"between two checks, or could grow no wider): the packing collapsed "
+                        f"(time step too large?)")
         elif flags[b] & FLAG_CELL_OVERFLOW:
             found[b] = ("a neighbour cell overflowed: the packing collapsed "
                         "(barostat runaway or time step too large?)")

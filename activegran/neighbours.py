@@ -1,20 +1,20 @@
 """Verlet neighbour lists with a skin, built from a cell grid, under Lees-Edwards shear
 (docs/model.md section 4).
 
-One :class:`NeighbourList` serves the B systems of an :class:`~activegran.engine.Engine`
-(it reads the engine's positions, diameters and boxes).  Its phases, called from the
-engine's step (its decide, bin and list-build phases):
+One :class:`NeighbourList` serves the B systems of a :class:`~activegran.state.State` (it
+reads their positions, diameters and boxes, and writes only its own fields).  What it does in
+a step (:mod:`activegran.step`):
 
-* :meth:`decide` (per system): rebuild when the skin may be used up: the largest non-affine
-  displacement since the last build, plus the strain and the box rescaling acting over the
-  list reach; at a rebuild the Lees-Edwards offset is brought back into ``[-L_x/2, L_x/2)``
-  and the cell grid is sized to the box;
-* :meth:`bin` (per grain, rebuilding systems): Lees-Edwards wrap of the grain (position shift
-  and velocity jump), then its cell;
-* :meth:`build` (per grain, rebuilding systems): the grain's list from the 3 x 3 cells around
-  it (the rows across the sheared edge looked up at the shifted ``x``), sorted by partner
-  index, each slot storing the image ``(k, m)`` of its partner, and the tangential history of
-  pairs that stay listed carried over.
+* :meth:`decide` (per system, the ``rebuild_decision`` phase): rebuild when the skin may be
+  used up: the largest non-affine displacement since the last build, plus the strain and the
+  box rescaling acting over the list reach; at a rebuild the cell grid is sized to the box
+  (the offset is wrapped back into the cell by :mod:`activegran.cell`);
+* :meth:`bin` (per grain, rebuilding systems, the ``wrap_and_bin`` phase once
+  :mod:`activegran.cell` has wrapped the grain into the cell): its cell;
+* :meth:`build` (per grain, rebuilding systems, in the ``lists_forces_kick`` phase): the
+  grain's list from the 3 x 3 cells around it (the rows across the sheared edge looked up at
+  the shifted ``x``), sorted by partner index, each slot storing the image ``(k, m)`` of its
+  partner, and the tangential history of pairs that stay listed carried over.
 
 Between builds, :meth:`pair` gives ``r_ij`` through the stored image (exactly ``-r_ji`` from
 the other side), and :meth:`seen_from` the partner's view of the same pair.  Rows are
@@ -33,17 +33,35 @@ from .geometry import taichi_funcs
 FLAG_NEIGHBOUR_OVERFLOW = 1
 FLAG_CELL_OVERFLOW = 2
 
+# the fields of one slot a listed pair: (B, N, capacity)
+ROW_FIELDS = ("nb", "nb_new", "nb_k", "nb_m", "nb_k_new", "nb_m_new", "xi", "xi_new")
+
+
+def widened(state: dict, capacity: int) -> dict:
+    """A snapshot's arrays (``Engine.snapshot``) for lists of ``capacity`` slots a grain, at
+    least as many as the snapshot's: the rows' slots past their length are never read, so
+    the wider rows give the same steps bit for bit."""
+    out = dict(state)
+    for name in ROW_FIELDS:
+        a = np.asarray(state[name])
+        if a.shape[-1] > capacity:
+            raise ValueError(f"rows of {a.shape[-1]} slots do not fit a capacity of {capacity}")
+        out[name] = np.concatenate(
+            [a, np.zeros(a.shape[:-1] + (capacity - a.shape[-1],), a.dtype)], axis=-1)
+    return out
+
 
 @ti.data_oriented
 class NeighbourList:
     """Cells, Verlet lists (``capacity`` slots a grain), stored images and tangential
-    histories of ``engine``'s B x N grains; ``per_system`` allocates a per-system field in
-    the engine's per-system record."""
+    histories of ``state``'s B x N grains (its per-system fields in the state's per-system
+    record)."""
 
-    def __init__(self, engine, *, capacity: int, skin: float, max_diameter: float,
-                 min_diameter: float, max_box, per_system):
-        B, N = engine.B, engine.N
-        self.e = engine
+    def __init__(self, state, *, capacity: int, skin: float, max_diameter: float,
+                 min_diameter: float, max_box):
+        B, N = state.B, state.N
+        self.s = state
+        per_system = state.per_system
         self.C = int(capacity)
         self.skin = float(skin)
         self.cell_width_min = float(max_diameter + skin)
@@ -59,7 +77,7 @@ class NeighbourList:
             if size > 2**31 - 1:
                 raise ValueError(f"{what} = {size:.3g} is above 2^31 - 1 (Taichi fields have 32-bit "
                                  f"indices): run fewer systems per batch or fewer grains")
-        f64, i32, i8, real = ti.f64, ti.i32, ti.i8, engine.real
+        f64, i32, i8, real = ti.f64, ti.i32, ti.i8, state.real
         self.disp = ti.Vector.field(2, real, shape=(B, N))    # since the last build
         # one row per grain: partners, the image of each (r_ij = r_i - r_j - k (offset, L_y)
         # - m (L_x, 0)) and the tangential history; *_new: the row being built
@@ -108,6 +126,10 @@ class NeighbourList:
         return (i, nb[used], self.nb_k.to_numpy()[b][used].astype(float),
                 self.nb_m.to_numpy()[b][used].astype(float))
 
+    def longest(self) -> np.ndarray:
+        """The longest row of each system (the capacity where a row overflowed)."""
+        return self.nb_n.to_numpy().max(axis=1)
+
     def most_listed(self, b: int) -> tuple[int, int]:
         """(grain, count) of system b's grain with the most listed neighbours."""
         counts = self.nb_n.to_numpy()[b]
@@ -116,6 +138,14 @@ class NeighbourList:
     def forget_mirrors(self):
         """The rows were loaded from outside: :meth:`mirror` them again before use."""
         self.mirrored.fill(0)
+
+    @ti.func
+    def any_rebuild(self):
+        """Whether some system rebuilds its lists this step."""
+        r = 0
+        for b in range(self.s.B):
+            r |= self.need_rebuild[b]
+        return r
 
     @ti.func
     def moved(self, b, i, d):
@@ -127,11 +157,11 @@ class NeighbourList:
 
     @ti.func
     def decide(self, b, force_rebuild: ti.template()):
-        """The engine's decide phase of system b: skin criterion, grid shape, bin reset (the
-        offset is wrapped by the engine where this rebuilds: :mod:`activegran.cell`)."""
-        e = self.e
+        """System b's rebuild decision: skin criterion, grid shape, bin reset (the offset is
+        wrapped where this rebuilds: :func:`activegran.cell.decide`)."""
+        st = self.s
         self.need_rebuild[b] = 0
-        if e.running[b]:
+        if st.running[b]:
             dmax = self.max_disp2[b]
             # A pair's separation changes by at most the two non-affine displacements
             # plus the affine strain and box rescaling acting over the pair distance
@@ -139,20 +169,20 @@ class NeighbourList:
             reach2 = 2.0 * self.cell_width_min
             moved = (
                 2.0 * ti.sqrt(dmax)
-                + reach2 * ti.abs(e.strain[b] - self.build_strain[b])
-                + reach2 * ti.abs(ti.log(e.lx[b] / self.build_lx[b]))
-                + reach2 * ti.abs(ti.log(e.ly[b] / self.build_ly[b]))
+                + reach2 * ti.abs(st.strain[b] - self.build_strain[b])
+                + reach2 * ti.abs(ti.log(st.lx[b] / self.build_lx[b]))
+                + reach2 * ti.abs(ti.log(st.ly[b] / self.build_ly[b]))
             )
             if ti.static(force_rebuild) or moved > self.skin:
                 self.need_rebuild[b] = 1
                 self.mirrored[b] = 0
                 self.max_disp2[b] = 0.0
                 self.rebuilds[b] = self.rebuilds[b] + 1
-                self.build_strain[b] = e.strain[b]
-                self.build_lx[b] = e.lx[b]
-                self.build_ly[b] = e.ly[b]
-                nx = ti.cast(e.lx[b] / self.cell_width_min, ti.i32)
-                ny = ti.cast(e.ly[b] / self.cell_width_min, ti.i32)
+                self.build_strain[b] = st.strain[b]
+                self.build_lx[b] = st.lx[b]
+                self.build_ly[b] = st.ly[b]
+                nx = ti.cast(st.lx[b] / self.cell_width_min, ti.i32)
+                ny = ti.cast(st.ly[b] / self.cell_width_min, ti.i32)
                 self.ncx[b] = ti.max(1, ti.min(self.cap_x, nx))
                 self.ncy[b] = ti.max(1, ti.min(self.cap_y, ny))
                 for c in range(self.ncx[b] * self.ncy[b]):
@@ -160,40 +190,40 @@ class NeighbourList:
 
     @ti.func
     def _cell_of(self, b, r):
-        e = self.e
-        cx = ti.cast(ti.floor((r[0] / e.lx[b] + 0.5) * self.ncx[b]), ti.i32)
-        cy = ti.cast(ti.floor((r[1] / e.ly[b] + 0.5) * self.ncy[b]), ti.i32)
+        st = self.s
+        cx = ti.cast(ti.floor((r[0] / st.lx[b] + 0.5) * self.ncx[b]), ti.i32)
+        cy = ti.cast(ti.floor((r[1] / st.ly[b] + 0.5) * self.ncy[b]), ti.i32)
         cx = ti.min(ti.max(cx, 0), self.ncx[b] - 1)
         cy = ti.min(ti.max(cy, 0), self.ncy[b] - 1)
         return cx, cy
 
     @ti.func
     def bin(self, b, i):
-        """The engine's bin phase of grain i, already wrapped into the cell by the engine
-        (:mod:`activegran.cell`): its cell (slot order is irrelevant: lists get sorted)."""
-        e = self.e
+        """Grain i of system b, already wrapped into the cell (:func:`activegran.cell.bin_grain`):
+        its cell (slot order is irrelevant: lists get sorted)."""
+        st = self.s
         if self.need_rebuild[b]:
-            cx, cy = self._cell_of(b, e.x[b, i])
+            cx, cy = self._cell_of(b, st.x[b, i])
             c = cy * self.ncx[b] + cx
             slot = ti.atomic_add(self.cell_n[b, c], 1)
             if slot < self.cell_cap:
                 self.cell_p[b, c, slot] = i
             else:
-                ti.atomic_or(e.flags[b], FLAG_CELL_OVERFLOW)
+                ti.atomic_or(st.flags[b], FLAG_CELL_OVERFLOW)
             self.disp[b, i] = ti.Vector([0.0, 0.0])
 
     @ti.func
     def _consider(self, b, i, j):
         """Insert j into i's new list if within (d_i + d_j)/2 + skin, keeping it sorted."""
-        e = self.e
+        st = self.s
         if j != i:
-            ri, rj = e.x[b, i], e.x[b, j]
-            dr, k = self._geo.displacement(ri, rj, e.lx[b], e.ly[b], e.offset[b])
-            reach = 0.5 * (e.diameter[b, i] + e.diameter[b, j]) + self.skin
+            ri, rj = st.x[b, i], st.x[b, j]
+            dr, k = self._geo.displacement(ri, rj, st.lx[b], st.ly[b], st.offset[b])
+            reach = 0.5 * (st.diameter[b, i] + st.diameter[b, j]) + self.skin
             if dr.norm_sqr() < reach * reach:
                 n = self.nb_n[b, i]
                 if n < self.C:
-                    m = ti.round((ri[0] - rj[0] - k * e.offset[b] - dr[0]) / e.lx[b])
+                    m = ti.round((ri[0] - rj[0] - k * st.offset[b] - dr[0]) / st.lx[b])
                     pos = n
                     while pos > 0 and self.nb_new[b, i, pos - 1] > j:
                         self.nb_new[b, i, pos] = self.nb_new[b, i, pos - 1]
@@ -205,31 +235,25 @@ class NeighbourList:
                     self.nb_m_new[b, i, pos] = ti.cast(m, ti.i8)
                     self.nb_n[b, i] = n + 1
                 else:
-                    ti.atomic_or(e.flags[b], FLAG_NEIGHBOUR_OVERFLOW)
-
-    @ti.func
-    def box(self, b):
-        """(L_x, L_y, offset) of system b, read once for the pairs of many grains."""
-        e = self.e
-        return ti.Vector([e.lx[b], e.ly[b], e.offset[b]])
+                    ti.atomic_or(st.flags[b], FLAG_NEIGHBOUR_OVERFLOW)
 
     @ti.func
     def pair(self, b, i, k, ri, box):
         """Partner j of slot k of grain i, r_ij through the stored image, and the image row;
         ``box``: :meth:`box` of system b."""
-        e = self.e
+        st = self.s
         j = self.nb[b, i, k]
         kk = ti.cast(self.nb_k[b, i, k], ti.f64)
         mm = ti.cast(self.nb_m[b, i, k], ti.f64)
-        dr = self._geo.image_displacement(ri, e.x[b, j], kk, mm, box[0], box[1], box[2])
-        return j, ti.cast(dr, e.real), ti.cast(kk, e.real)
+        dr = self._geo.image_displacement(ri, st.x[b, j], kk, mm, box[0], box[1], box[2])
+        return j, ti.cast(dr, st.real), ti.cast(kk, st.real)
 
     @ti.func
     def mirror(self, b):
         """For each row of system b the first slot whose partner is above the grain, and for
         each such slot the slot of the grain in its partner's row (lists are symmetric: a
         pair within reach is listed on both sides)."""
-        for i in range(self.e.N):
+        for i in range(self.s.N):
             n = self.nb_n[b, i]
             h = n
             for k in range(n):   # rows are sorted by partner
@@ -249,23 +273,23 @@ class NeighbourList:
     def seen_from(self, b, i, k, box):
         """r_j - r_i of the partner j of slot k of grain i, through the image of i that j's
         row stores (the negated one): the number :meth:`pair` gives for j's slot of i."""
-        e = self.e
+        st = self.s
         j = self.nb[b, i, k]
         kk = -ti.cast(self.nb_k[b, i, k], ti.f64)
         mm = -ti.cast(self.nb_m[b, i, k], ti.f64)
-        dr = self._geo.image_displacement(e.x[b, j], e.x[b, i], kk, mm, box[0], box[1], box[2])
-        return ti.cast(dr, e.real)
+        dr = self._geo.image_displacement(st.x[b, j], st.x[b, i], kk, mm, box[0], box[1], box[2])
+        return ti.cast(dr, st.real)
 
     @ti.func
     def build(self, b, i):
-        """The engine's list build of grain i: its Verlet list from the cells, history carried over."""
-        e = self.e
+        """The list build of grain i: its Verlet list from the cells, history carried over."""
+        st = self.s
         if self.need_rebuild[b]:
             old_n = self.nb_n[b, i]
             self.nb_n[b, i] = 0
             ncx, ncy = self.ncx[b], self.ncy[b]
-            lx, off = e.lx[b], e.offset[b]
-            ri = e.x[b, i]
+            lx, off = st.lx[b], st.offset[b]
+            ri = st.x[b, i]
             cwx = lx / ncx
             _, cy = self._cell_of(b, ri)
             reach = self.cell_width_min

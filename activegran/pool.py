@@ -29,6 +29,7 @@ from .engine import Engine, EngineParameters
 
 _SPARE: dict = {}      # shape -> [engines not lent now]
 _LENT: dict = {}       # id(engine) -> (shape, engine)
+_LEASES: dict = {}     # id(engine) -> the finalizer that gives it back with its owner
 _SESSION: list = [None]
 
 
@@ -45,6 +46,7 @@ def _fresh_session():
     if _SESSION[0] != now:
         _SPARE.clear()
         _LENT.clear()
+        _LEASES.clear()
         _SESSION[0] = now
 
 
@@ -77,5 +79,20 @@ def give_back(engine: Engine):
 def lend_to(owner, systems: int, particles: int, params: EngineParameters) -> Engine:
     """:func:`lend`, given back when ``owner`` is garbage."""
     e = lend(systems, particles, params)
-    weakref.finalize(owner, give_back, e)
+    _LEASES[id(e)] = weakref.finalize(owner, _return, e)
     return e
+
+
+def relend(owner, engine: Engine, params: EngineParameters) -> Engine:
+    """``owner`` gives ``engine`` back now and takes one of its size made with ``params``
+    instead (:func:`lend_to`)."""
+    lease = _LEASES.pop(id(engine), None)
+    if lease is not None:
+        lease.detach()
+    give_back(engine)
+    return lend_to(owner, engine.B, engine.N, params)
+
+
+def _return(engine: Engine):
+    _LEASES.pop(id(engine), None)
+    give_back(engine)

@@ -21,6 +21,7 @@ import math
 
 import numpy as np
 
+from . import capacity
 from .units import grain_mass_inertia
 
 RSA_LIMIT = 20_000
@@ -123,13 +124,14 @@ SQUEEZE_STEP = 0.01    # the largest affine step in length towards barostat.area
 SQUEEZE_RELAX = 10.0   # collision times at a fixed box after each step
 
 
-def to_area_fractions(engine, configs, check):
+def to_area_fractions(sim):
     """Constant-volume systems (``barostat.area_fraction`` > 0, docs/model.md 4): from the
     prepared packing to that area fraction in affine steps of at most :data:`SQUEEZE_STEP` in
     length, each followed by :data:`SQUEEZE_RELAX` collision times at a fixed box (the
     isotropic mode with its barostat off), so that the overlaps a squeeze makes relax before
-    the next; ``check()`` after each (the Simulation's health check)."""
-    e = engine
+    the next; the Simulation's health check after each (its engine may then be another, with
+    wider rows: :mod:`activegran.capacity`)."""
+    e, configs = sim.engine, sim.configs
     phi = e.area_grains.to_numpy() / (e.lx.to_numpy() * e.ly.to_numpy())
     factors = [math.sqrt(float(p) / c.barostat.area_fraction)
                if c.barostat.area_fraction > 0 else 1.0 for p, c in zip(phi, configs)]
@@ -143,7 +145,7 @@ def to_area_fractions(engine, configs, check):
     for _ in range(parts):
         for b, f in enumerate(factors):
             if f != 1.0:
-                e.rescale_cell(b, f ** (1.0 / parts))
-        e.refresh()     # the lists of the rescaled cells
-        e.advance(relax)
-        check()
+                sim.engine.rescale_cell(b, f ** (1.0 / parts))
+        capacity.refresh(sim)     # the lists of the rescaled cells
+        sim.engine.advance(relax)
+        sim.check_health(stage="preparation")

@@ -36,7 +36,7 @@ from pathlib import Path
 
 import numpy as np
 
-from . import backend, checkpoint, geometry, health, observables, operations, pool, units
+from . import backend, capacity, checkpoint, geometry, health, observables, operations, pool, units
 from .checkpoint import signals_noted
 from .config import Config, check_batch
 from .engine import MODE_COMPRESS, MODE_SHEAR, EngineParameters, load
@@ -89,7 +89,6 @@ class Simulation:
             )
         self._load_all()
         e.init_system_sums()
-        e.refresh()
         self.prepared = False
         self.started = False
         self.step_count = 0
@@ -103,6 +102,7 @@ class Simulation:
         self.resume_rows = None              # per system: run-file rows at the checkpoint
         self._view = None                    # the engine's fields at one step
         self._signal = None
+        capacity.refresh(self)   # the lists (wider where the rows overflow) and the forces
 
     def _load_all(self):
         e = self.engine
@@ -148,8 +148,8 @@ class Simulation:
 
     def start_shear(self):
         """Onset (docs/model.md 4, 4b): affine profile, clocks at zero, barostat on L_y, activity on."""
+        to_area_fractions(self)
         e = self.engine
-        to_area_fractions(e, self.configs, lambda: self.check_health(stage="preparation"))
         for b, (cfg, d) in enumerate(zip(self.configs, self.derived)):
             e.add_affine_profile(b, d.shear_rate)
             e.start_clock(b)
@@ -160,8 +160,8 @@ class Simulation:
                 force_now=0.0 if ramp else d.active_force, ramp_strain=ramp, baro_coef=coef,
                 loco_time=d.locostat_time if cfg.locostat.enabled else 0.0,
             )
-        e.refresh()
-        e.reset_accumulators()
+        capacity.refresh(self)
+        self.engine.reset_accumulators()
         self.started = True
         self.step_count = 0
         self._view = None
@@ -289,7 +289,6 @@ class Simulation:
         return checkpoint.load_simulation(cls, path, threads)
 
     def _loop(self, progress, callback):
-        e = self.engine
         tracks = self.tracks
         longest = max(t.total_steps for t in tracks)
         bar = _bar(progress, longest, "shear")
@@ -310,7 +309,7 @@ class Simulation:
             for t, ops in zip(tracks, self.operations):
                 if not t.done:
                     nxt = min(nxt, t.total_steps, *(op.trigger.next(n) for op in ops))
-            e.advance(nxt - n)
+            self.engine.advance(nxt - n)   # (the engine may change at a check: capacity.fit)
             n = nxt
             self.step_count = n
             for b, (t, ops) in enumerate(zip(tracks, self.operations)):
@@ -321,7 +320,7 @@ class Simulation:
                         op.act(self, b)
                 if n >= t.total_steps:
                     t.done = True
-                    e.set_system(b, running=0)
+                    self.engine.set_system(b, running=0)
             self.check_health(stage="shear")
             if callback is not None:
                 callback(self, n)
@@ -339,6 +338,10 @@ class Simulation:
         if bar is not None:
             bar.close()
         self.wall_time = _time.perf_counter() - t0
+
+    def invalidate_view(self):
+        """The engine's fields changed outside a step (a new engine: capacity.regrow)."""
+        self._view = None
 
     def view(self) -> dict:
         """The engine's fields at the present step (:func:`activegran.operations.engine_view`),
@@ -374,8 +377,10 @@ class Simulation:
         return self._diameter_copy
 
     def check_health(self, stage: str):
-        """Stop every system in trouble (:func:`activegran.health.check`, :meth:`_fail`);
-        raise :class:`SimulationError` when none is left."""
+        """Rows near their capacity made wider (:func:`activegran.capacity.fit`); stop every
+        system in trouble (:func:`activegran.health.check`, :meth:`_fail`); raise
+        :class:`SimulationError` when none is left."""
+        capacity.fit(self)
         for b, why in health.check(self.engine, skip=self.failures).items():
             self._fail(b, stage, why)
         if len(self.failures) == self.systems:

@@ -10,15 +10,13 @@ launch, each phase a parallel loop over every grain), ``step_systems`` one step 
 launch as "systems" runs it (each thread steps whole systems).  Each phase (of "grains") runs
 repeatedly from a snapshot of that state, as its own kernel launch; ``empty (parallel)`` and
 ``empty (serial)`` are kernels with one trivial loop, the launch cost to subtract.  The
-phases "decide" and "bin", and the list part of "forces", run every step but only do work in
-a system that rebuilds its lists (about every 250 steps here).
+phases "rebuild_decision" and "wrap_and_bin", and the list part of "lists_forces_kick", run
+every step but only do work in a system that rebuilds its lists (about every 250 steps here).
 
 ``--wake`` times one parallel loop of adjustable work with 1 and 2 threads (separate processes):
 on a machine whose idle cores wake slowly, the second thread joins late and short loops gain
 little from it.
 """
-
-from __future__ import annotations
 
 import argparse
 import json
@@ -34,6 +32,7 @@ def phases(n: int, b: int, threads: int, repeats: int) -> list[tuple[str, float]
     ti = backend.init(threads=threads)
     import activegran.engine as engine_module
     from activegran.bench import bench_simulation
+    from activegran.step import STEP
 
     @ti.data_oriented
     class Profiled(engine_module.Engine):
@@ -50,28 +49,10 @@ def phases(n: int, b: int, threads: int, repeats: int) -> list[tuple[str, float]
                 self.flags[s] |= 0
 
         @ti.kernel
-        def p_box(self):
-            self._phase_box()
-
-        @ti.kernel
-        def p_drift(self):
-            self._phase_drift()
-
-        @ti.kernel
-        def p_decide(self):
-            self._phase_decide(False)
-
-        @ti.kernel
-        def p_bin(self):
-            self._phase_bin()
-
-        @ti.kernel
-        def p_forces(self):
-            self._phase_forces(True)
-
-        @ti.kernel
-        def p_totals(self):
-            self._phase_totals()
+        def p_phase(self, name: ti.template()):
+            for p in ti.static(STEP):
+                if ti.static(p.name == name):
+                    self._each(p, False, True)
 
     engine_module.Engine = Profiled
     sim = bench_simulation(n, b)   # the state activegran bench times
@@ -89,8 +70,11 @@ def phases(n: int, b: int, threads: int, repeats: int) -> list[tuple[str, float]
             per = 16
             def f():
                 e._advance_systems(per)
-        else:
+        elif name.startswith("empty"):
             f = getattr(e, "p_" + name)
+        else:
+            def f():
+                e.p_phase(name)
         e.restore(snap)
         f()
         e.steps.to_numpy()
@@ -100,8 +84,8 @@ def phases(n: int, b: int, threads: int, repeats: int) -> list[tuple[str, float]
         e.steps.to_numpy()
         return (time.perf_counter() - t) / (max(1, repeats // per) * per) * 1e6
 
-    names = ["step_grains", "step_systems", "empty_parallel", "empty_serial", "box", "drift",
-             "decide", "bin", "forces", "totals"]
+    names = ["step_grains", "step_systems", "empty_parallel", "empty_serial",
+             *(p.name for p in STEP)]
     return [(name, timed(name)) for name in names]
 
 
@@ -170,7 +154,7 @@ def main(argv=None) -> int:
     print(f"N = {args.particles}, B = {args.systems}, {args.threads} thread(s), {repeats} launches "
           "each; per step or launch [us]")
     for name, us in rows:
-        print(f"  {name:<15} {us:>10.1f}   {us * 1e3 / grains:>7.1f} ns/grain")
+        print(f"  {name:<18} {us:>10.1f}   {us * 1e3 / grains:>7.1f} ns/grain")
     return 0
 
 

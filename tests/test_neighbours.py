@@ -158,3 +158,50 @@ def test_restoring_a_state_into_an_engine_that_ran_on_replays_its_steps():
     assert e.neighbours.rebuilds.to_numpy()[0] > state["rebuilds"][0] + 1
     for key in ("x", "u", "omega", "xi"):
         np.testing.assert_array_equal(again[key], first[key], err_msg=key)
+
+
+def test_rows_that_fill_grow_and_give_the_steps_of_wide_rows_bit_for_bit():
+    """A run begun with rows of 4 slots (dense rows hold 6-9 partners) moves to wider rows
+    at its first refresh (an overflow redone) and as the compression fills them
+    (activegran.capacity), and its trajectory is that of a run with 32 slots from the start,
+    bit for bit; no system fails."""
+    from activegran import capacity, config
+    from activegran.simulation import Simulation
+
+    def run(slots):
+        cfg = config.load(overrides={"system.particles": 120, "preparation.duration": 3.0,
+                                     "run.strain": 0.05, "run.transient_strain": 0.01,
+                                     "flow.activity": 0.5, "engine.neighbour_capacity": slots})
+        sim = Simulation([cfg, cfg.replace(system__seed=2)])
+        sim.run()
+        e = sim.engine
+        assert not sim.failures
+        n = e.neighbours.nb_n.to_numpy()
+        rows = {k: getattr(e.neighbours, k).to_numpy() for k in ("nb", "xi")}
+        used = np.arange(rows["nb"].shape[-1]) < n[..., None]
+        return e.neighbours.C, n, {k: np.where(used, v, 0)[..., :n.max()] for k, v in rows.items()}, \
+            {k: getattr(e, k).to_numpy() for k in ("x", "u", "omega", "inst")}
+
+    c4, n4, rows4, state4 = run(4)
+    c32, n32, rows32, state32 = run(32)
+    assert c32 == 32 and c4 in (16, 32) and n4.max() > 0.5 * 4   # it grew, twice at least
+    assert n4.max() <= capacity.GROW_AT * c4
+    np.testing.assert_array_equal(n4, n32)
+    for k in rows4:
+        np.testing.assert_array_equal(rows4[k], rows32[k], err_msg=k)
+    for k in state4:
+        np.testing.assert_array_equal(state4[k], state32[k], err_msg=k)
+
+
+def test_rows_that_cannot_grow_fail_their_system_with_the_reason(monkeypatch):
+    """Rows that overflow and cannot grow (here: no row may be wider than the 4 slots it
+    began with) stop the system at the next check, naming the full row and the collapse."""
+    from activegran import capacity, config
+    from activegran.simulation import Simulation
+
+    monkeypatch.setattr(capacity, "MOST", 4)
+    cfg = config.load(overrides={"system.particles": 120, "preparation.duration": 3.0,
+                                 "engine.neighbour_capacity": 4})
+    sim = Simulation([cfg, cfg.replace(system__seed=2)])
+    with pytest.raises(Exception, match="more than 4 listed neighbours.*packing collapsed"):
+        sim.prepare()
