@@ -87,3 +87,68 @@ def test_the_comparison_rows_wrap_angles_and_mark_raw_ones():
     assert eb == "raw" and diff == pytest.approx(2.0)        # across the 180-degree wrap
     table = lammps.markdown_table(ag, lm, active=False)
     assert table.splitlines()[2].startswith("| mu | 0.1000 ± 0.0100 | 0.1300 ± 0.0100 | +0.0300")
+
+
+def test_compare_lammps_seeds_takes_the_spread_of_the_runs():
+    """--seeds: each code's mean over runs of one case and its standard error from the runs'
+    own spread (sample standard deviation / sqrt(n)), not from one run's block errors."""
+    cl = lammps
+
+    def run(mu_ag, mu_lm, inertial_number=0.01):
+        return {"inertial_number": inertial_number, "particles": 1000,
+                "physics": {"activity": 0.3, "strain": 10.0,
+                            "activegran": {"mu": mu_ag, "mu_err": 1e-4},
+                            "lammps": {"mu": mu_lm, "mu_err": 1e-4}}}
+
+    table = cl.seed_table([run(0.1, 0.2), run(0.2, 0.2), run(0.3, 0.2)])
+    row = next(line for line in table.splitlines() if line.startswith("| mu |"))
+    cells = [c.strip() for c in row.strip("|").split("|")]
+    assert cells[1] == "0.1000, 0.2000, 0.3000"
+    assert cells[2] == "0.2000 ± 0.0577"            # sd 0.1 (n - 1) over sqrt(3)
+    assert cells[4] == "0.2000 ± 0.0000" and cells[5] == "+0.0000"
+    with pytest.raises(cl.CompareError, match="not of one case"):
+        cl.seed_table([run(0.1, 0.2), run(0.2, 0.2, inertial_number=0.1)])
+    with pytest.raises(cl.CompareError, match="at least two"):
+        cl.seed_table([run(0.1, 0.2)])
+
+
+def test_the_throughput_table_takes_each_rate_s_median_over_the_rounds():
+    from activegran.lammps.compare import median_rows
+
+    rounds = [[dict(code="LAMMPS", count=1, rate=r), dict(code="activegran", count=1, rate=2 * r)]
+              for r in (3.0, 1.0, 2.0)]
+    rows = median_rows(rounds)
+    assert [r["rate"] for r in rows] == [2.0, 4.0]
+    assert rows[0]["rates"] == [3.0, 1.0, 2.0]
+
+
+def test_the_comparison_refuses_options_it_cannot_run():
+    import argparse
+
+    from activegran.lammps.compare import check_args
+
+    cfg = config.load()
+    args = argparse.Namespace(physics=False, transient=1.0, strain=4.0, repeat=1, workers=[],
+                              no_throughput=True)
+    with pytest.raises(lammps.CompareError, match="nothing to do"):
+        check_args(args, cfg)
+    with pytest.raises(lammps.CompareError, match="--transient"):
+        check_args(argparse.Namespace(**{**vars(args), "physics": True, "transient": 5.0}), cfg)
+    with pytest.raises(lammps.CompareError, match="disks"):
+        check_args(args, cfg.replace(system__body="sphere"))
+
+
+@pytest.mark.slow
+def test_the_activegran_worker_times_sheared_steps_in_a_process_of_its_own(tmp_path):
+    """The worker of the comparison (python -m activegran.lammps.worker) prepares, exports the
+    packing LAMMPS starts from and times the steps; its result comes back as one JSON line."""
+    import io
+
+    from activegran.lammps.worker import run_worker
+
+    spec = dict(mode="bench", overrides={"system.particles": 40, "flow.inertial_number": 0.1},
+                threads=1, batches=2, steps=20, warmup=10, packing=str(tmp_path / "p.npz"))
+    res = run_worker(spec, io.StringIO())
+    assert res["steps"] == 20 and res["batches"] == 2 and res["particle_steps_per_s"] > 0
+    packing = np.load(tmp_path / "p.npz")
+    assert packing["x"].shape == (40, 2) and 0.5 < float(packing["phi"]) < 0.95

@@ -136,29 +136,6 @@ def test_correlation_size_script(tiny_run_file, tmp_path, capsys):
     assert mod.WAVE_RATIO == pytest.approx(jn_zeros(0, 1)[0] / np.pi)
 
 
-def test_compare_lammps_seeds_takes_the_spread_of_the_runs():
-    """--seeds: each code's mean over runs of one case and its standard error from the runs'
-    own spread (sample standard deviation / sqrt(n)), not from one run's block errors."""
-    cl = script("compare_lammps")
-
-    def run(mu_ag, mu_lm, inertial_number=0.01):
-        return {"inertial_number": inertial_number, "particles": 1000,
-                "physics": {"activity": 0.3, "strain": 10.0,
-                            "activegran": {"mu": mu_ag, "mu_err": 1e-4},
-                            "lammps": {"mu": mu_lm, "mu_err": 1e-4}}}
-
-    table = cl.seed_table([run(0.1, 0.2), run(0.2, 0.2), run(0.3, 0.2)])
-    row = next(line for line in table.splitlines() if line.startswith("| mu |"))
-    cells = [c.strip() for c in row.strip("|").split("|")]
-    assert cells[1] == "0.1000, 0.2000, 0.3000"
-    assert cells[2] == "0.2000 ± 0.0577"            # sd 0.1 (n - 1) over sqrt(3)
-    assert cells[4] == "0.2000 ± 0.0000" and cells[5] == "+0.0000"
-    with pytest.raises(cl.CompareError, match="not of one case"):
-        cl.seed_table([run(0.1, 0.2), run(0.2, 0.2, inertial_number=0.1)])
-    with pytest.raises(cl.CompareError, match="at least two"):
-        cl.seed_table([run(0.1, 0.2)])
-
-
 def test_state_table_reads_the_states_of_the_run_files(tiny_run_file, tmp_path, capsys):
     folder = sweep_dir(tmp_path, tiny_run_file, {"a.h5": None}, inertial_number=[0.1],
                        activity=[0.5])

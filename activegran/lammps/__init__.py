@@ -8,7 +8,10 @@ input of the model with activegran's parameters (:func:`lammps_input`, with the 
 mapping in :func:`pair_coefficients`), running ``lmp`` and reading its log (:func:`run_lammps`,
 :func:`loop_time`), and the comparison tables (:func:`comparison_rows`, :func:`markdown_table`,
 :func:`seed_table`).  tests/test_lammps.py holds the files written to golden copies and reads a
-recorded log.
+recorded log.  The runs themselves: :mod:`activegran.lammps.install` (finding ``lmp`` and
+``mpirun``), :mod:`activegran.lammps.worker` (activegran's side, in processes of its own),
+:mod:`activegran.lammps.sampler` (LAMMPS's physics run through its Python module) and
+:mod:`activegran.lammps.compare` (both codes' rounds and the printed tables).
 """
 
 from __future__ import annotations
