@@ -91,6 +91,29 @@ def test_signal_checkpoint_resume_is_bit_identical(reference, tmp_path, stop_at)
 
 
 @pytest.mark.slow
+def test_a_run_whose_rows_grew_resumes_into_the_files_of_wide_rows(reference, tmp_path):
+    """Begun with 4 slots a row, the batch's rows grow as they fill (activegran.capacity);
+    interrupted and resumed from its checkpoint (rows wider than its config's), it writes the
+    files of the reference run (16 slots from the start) bit for bit."""
+    ref_dir, _ = reference
+    outs = [str(tmp_path / "a.h5"), str(tmp_path / "b.h5")]
+    ckpt = tmp_path / "batch.ckpt"
+    narrow = {"engine.neighbour_capacity": 4}
+    configs = [small(**narrow), small(**{"flow.activity": 0.0, "system.seed": 3, **narrow})]
+    sim = Simulation(configs)
+    total = sim.make_tracks()[0].total_steps
+    with pytest.raises(Interrupted, match="checkpoint"):
+        sim.run(outputs=outs, checkpoint=ckpt, checkpoint_every=1e9,
+                callback=_signal_at(int(0.5 * total)))
+    assert sim.engine.neighbours.C > 4
+    resumed = Simulation.from_checkpoint(ckpt)
+    assert resumed.engine.neighbours.C == sim.engine.neighbours.C
+    resumed.run(checkpoint=ckpt)
+    assert_same_files(outs[0], ref_dir / "a.h5")
+    assert_same_files(outs[1], ref_dir / "b.h5")
+
+
+@pytest.mark.slow
 def test_resume_after_a_crash_discards_rows_written_after_the_checkpoint(reference, tmp_path):
     """A crash between two checkpoints: the file holds more than the checkpoint; resume cuts
     it back and the result is still the uninterrupted run's."""
