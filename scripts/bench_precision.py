@@ -9,7 +9,7 @@ kernel in ``default_fp`` of the given width; prints the best of 7 rounds of 200 
 grain-step.
 """
 
-import sys
+import argparse
 import time
 
 import numpy as np
@@ -79,4 +79,6 @@ def main(bits: str) -> None:
 
 
 if __name__ == "__main__":
-    main(sys.argv[1] if len(sys.argv) > 1 else "64")
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("bits", nargs="?", default="64", choices=("32", "64"), help="float width")
+    main(p.parse_args().bits)

@@ -5,6 +5,8 @@ from __future__ import annotations
 
 import importlib.util
 import shutil
+import subprocess
+import sys
 from pathlib import Path
 
 import h5py
@@ -202,3 +204,12 @@ def test_timestep_study_reads_the_committed_index_and_measures_the_collisions(ca
     row = next(line for line in text.splitlines() if line.startswith("| t_c/25 |"))
     lightest, mean = (float(c) for c in row.strip("|").split("|")[1:3])
     assert 0.08 < lightest < 0.1 and 0.09 < mean < 0.105
+
+
+@pytest.mark.parametrize("path", sorted(SCRIPTS.glob("*.py")), ids=lambda p: p.stem)
+def test_every_script_answers_help(path):
+    """Each script imports (its package code is there) and says what it takes."""
+    res = subprocess.run([sys.executable, str(path), "--help"], capture_output=True, text=True,
+                         timeout=120)
+    assert res.returncode == 0, res.stderr[-2000:]
+    assert "usage:" in res.stdout
