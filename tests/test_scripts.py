@@ -122,6 +122,31 @@ def test_readings_table_names_each_points_setting_and_its_z(tiny_run_file, tmp_p
     assert (tmp_path / "out" / "table.md").is_file()
 
 
+def test_viscosity_table_reads_each_point_s_setting_from_its_run_file(tiny_run_file, tmp_path,
+                                                                      capsys):
+    """scripts/viscosity_table.py: the reading of each point from its run file's config (the
+    tiny run has the default stiffness; a copy with k_n = 1e3), a row per reading, z against
+    the defaults, the files written."""
+    def stiff(text):
+        import tomllib
+
+        assert "stiffness" in tomllib.loads(text)["contact"]
+        return text.replace("stiffness = 10000.0", "stiffness = 1000.0")
+
+    columns = {"activity": [0.8, 0.8], "inertial_number": [0.01, 0.01], "seed": [1, 1],
+               "stationary": [1, 1], "homogeneous": [1, 1]}
+    for q in ("mu", "phi", "delta_z", "delta_sigma"):
+        columns[q], columns[q + "_err"] = [0.010, 0.016], [0.002, 0.002]
+    folder = sweep_dir(tmp_path, tiny_run_file, {"d.h5": None, "k.h5": stiff}, **columns)
+    mod = script("viscosity_table")
+    assert mod.main([str(folder), "-o", str(tmp_path / "out")]) == 0
+    out = capsys.readouterr().out
+    row = next(line for line in out.splitlines() if "contact.stiffness = 1000 |" in line)
+    assert "1.60 ± 0.20 (+2.1)" in row            # a = mu / I, (0.6 / (0.2 sqrt 2))
+    assert "| defaults | 0.01 | 1.00 ± 0.20 |" in out
+    assert (tmp_path / "out" / "table.md").is_file()
+
+
 def test_correlation_size_script(tiny_run_file, tmp_path, capsys):
     """scripts/correlation_size.py on a directory: one row per run file, the files written,
     a file it cannot read skipped with its name."""
