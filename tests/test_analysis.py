@@ -551,3 +551,22 @@ def test_points_not_steady_or_not_homogeneous_are_left_out_of_the_fits(tmp_path)
     write_csv(table, tmp_path / "index.csv")
     kept = analyze(tmp_path, tmp_path / "report2").parameters
     assert kept["per_activity"][0]["mu_of_i"]["mu_c"]["value"] < mu_c["value"] - 0.01
+
+
+def test_a_bracketed_a_t_lets_the_fits_above_the_transition_start_at_the_first_zero():
+    """mu_c with one point on its fall: the hinge's A_t is not determined (too few
+    activities), but the bracket (0.4, 0.5] is, and the fits above the transition take the
+    activities above the first zero of mu_c, A > 0.5, and say so."""
+    from activegran.analysis.rigidity import RigidityTransition
+
+    a = np.array([0.0, 0.2, 0.4, 0.5, 0.6, 0.8])
+    mu_c = np.array([0.26, 0.25, 0.10, 0.004, 0.001, 0.0])
+    rig = RigidityTransition(min_points=8).compute(a, mu_c, np.full(a.size, 0.005))
+    assert not np.isfinite(rig.a_t)
+    assert rig.bracket == (0.4, 0.5)
+    value, err, note = rig.threshold()
+    assert value == 0.5 and np.isnan(err) and "A > 0.5" in note and "(0.4, 0.5]" in note
+    full = RigidityTransition().compute(a, mu_c, np.full(a.size, 0.005))
+    assert np.isfinite(full.a_t) and full.threshold() == (full.a_t, full.a_t_err, None)
+    none = RigidityTransition(min_points=8).compute(a[:3], mu_c[:3], np.full(3, 0.005))
+    assert np.isnan(none.threshold()[0])

@@ -79,6 +79,9 @@ def _parameters(table, rheo, rig, newt, qs, nsd, iso, cv, lim, nsd_ck) -> dict:
                           "min_points": rig.min_points, "bootstrap": rig.bootstrap},
             "fit": rig.fit.as_dict(),
             "line_through_falling_part": rig.line.as_dict(),
+            "bracket": [json_number(x) for x in rig.bracket],
+            "fits_above": {"activity": json_number(rig.threshold()[0]),
+                           "note": rig.threshold()[2]},
         },
         "newtonian": {"reason": newt.reason, "i_max": newt.i_max,
                       "i_max_over_i0": newt.i_max_over_i0,
@@ -215,6 +218,8 @@ def _markdown(p: dict, figures, extra=()) -> str:
                    f"bootstrap resamples of the activities); on the fall: A = "
                    f"{rt['activities_used']}. The line through the falling part "
                    f"(selection {rt['selection']}), as a cross-check: {cross}."), ""]
+    if rt.get("fits_above", {}).get("note"):
+        lines += [rt["fits_above"]["note"] + ".", ""]
     lines += ["## Orientation at the smallest I of each activity", "",
               "Axis of e_i vs x (second harmonic, degrees mod 180) and angle from e_i to the "
               "non-affine velocity v_i (first harmonic, degrees), block errors; amplitude / "

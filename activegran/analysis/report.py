@@ -121,15 +121,17 @@ def make_report(index, out_dir, *, rheology: RheologyFits | None = None,
     rheo = (rheology or RheologyFits()).compute(table)
     rig = (rigidity or RigidityTransition()).compute(rheo.activity, *rheo.values("mu_c"))
     i_0 = dict(zip(rheo.activity, rheo.values("i_0")[0], strict=True))
-    newt = (newtonian or NewtonianRegime()).compute(table, rig.a_t, i_0)
+    # A_t, or where it is only bracketed the first zero of mu_c (rig.threshold says so)
+    a_ref, a_ref_err, _ = rig.threshold()
+    newt = (newtonian or NewtonianRegime()).compute(table, a_ref, i_0)
     qs = quasi_static(table)
     nsd = (normal_stress or NormalStressDifference()).compute(
-        qs["activity"], qs["delta_sigma"], qs["delta_sigma_err"], rig.a_t, rig.a_t_err)
+        qs["activity"], qs["delta_sigma"], qs["delta_sigma_err"], a_ref, a_ref_err)
     nsd_ck = NormalStressDifference(reading="ck").compute(
         qs["activity"], column(qs, "delta_sigma_ck"), column(qs, "delta_sigma_ck_err"),
-        rig.a_t, rig.a_t_err)
+        a_ref, a_ref_err)
     nsd_readings = {name: NormalStressDifference().compute(
-        qs["activity"], column(qs, name), column(qs, name + "_err"), rig.a_t, rig.a_t_err)
+        qs["activity"], column(qs, name), column(qs, name + "_err"), a_ref, a_ref_err)
         for name in NORMAL_STRESS_READINGS}
     iso = IsostaticityCrossing().compute_from_index(table)
     cv = (constant_volume or ConstantVolume()).compute(table)

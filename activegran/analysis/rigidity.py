@@ -171,6 +171,31 @@ class RigidityTransition:
         return self._fit.errors["root"]
 
     @property
+    def bracket(self) -> tuple[float, float]:
+        """``(lo, hi)``: the last activity past the plateau points where ``mu_c`` is above
+        zero and the first where it has reached zero (``A_t`` lies in ``(lo, hi]``); NaN where
+        ``mu_c`` never reaches zero past the plateau."""
+        a, m = self._activity, self._mu_c
+        k = np.flatnonzero((m <= self._zero_floor()) & (np.arange(a.size) >= self.plateau_points))
+        if k.size == 0:
+            return _NAN, _NAN
+        return float(a[k[0] - 1]), float(a[k[0]])
+
+    def threshold(self) -> tuple[float, float, str | None]:
+        """``(A, error, note)``: the activity the fits above the transition start from (the
+        Newtonian ``mu ~ a I`` and ``delta_sigma = c (A - A)`` take the activities above it):
+        ``A_t`` where it is determined; else the first zero of ``mu_c`` (the upper end of
+        :attr:`bracket`, no error), with a note that says so; else NaN."""
+        if np.isfinite(self.a_t):
+            return self.a_t, self.a_t_err, None
+        lo, hi = self.bracket
+        if not np.isfinite(hi):
+            return _NAN, _NAN, None
+        return hi, _NAN, (f"A_t only bracketed, in ({lo:.3g}, {hi:.3g}] ({self.reason}): the "
+                          f"fits above the transition take the activities above the first "
+                          f"zero of mu_c, A > {hi:.3g}")
+
+    @property
     def plateau(self) -> float:
         """The mean mu_c of the ``plateau_points`` smallest activities (the line's)."""
         return self._plateau
