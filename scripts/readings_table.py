@@ -17,10 +17,11 @@ from __future__ import annotations
 import argparse
 import csv
 import math
-import shutil
 import sys
 import tomllib
 from pathlib import Path
+
+from activegran.analysis import readings
 
 # the settings the sweep changes, one at a time (scripts/sweeps/readings.toml)
 READINGS = ("barostat.stress", "locostat.reading", "locostat.enabled", "contact.lever_arm",
@@ -31,24 +32,14 @@ SCALARS = (("mu", "mu"), ("phi", "phi"), ("delta_z", "delta_Z"), ("delta_sigma",
            ("delta_sigma_ck", "delta_sigma_ck"), ("mu_cka", "mu_cka"),
            ("delta_sigma_cka", "delta_sigma_cka"), ("pressure_cka", "p_cka/P"))
 ANGLES = (("axis_ex", "amp_ex", "axis e-x"), ("angle_ev", "amp_ev", "angle e-v"))
-DEFAULTS = "defaults"
+DEFAULTS = readings.DEFAULTS
 
 
 def reading(directory: Path, file: str) -> str:
     """What a point changes from the defaults, ``key = value, ...``, or "defaults"."""
-    from activegran import config as cfgmod
     from activegran.io import read_config_text
 
-    config = tomllib.loads(read_config_text(directory / file))
-    default = cfgmod.load()
-    changed = []
-    for key in READINGS:
-        section, name = key.split(".")
-        default_value = getattr(getattr(default, section), name)
-        value = config.get(section, {}).get(name, default_value)   # older files lack new keys
-        if value != default_value:
-            changed.append(f"{key} = {str(value).lower() if isinstance(value, bool) else value}")
-    return ", ".join(changed) or DEFAULTS
+    return readings.label(tomllib.loads(read_config_text(directory / file)), READINGS)
 
 
 def read_rows(directory: Path) -> list[dict]:
@@ -110,11 +101,8 @@ def main(argv=None) -> int:
     print(text)
     print(f"\n{len(rows)} points done")
     if args.output:
-        args.output.mkdir(parents=True, exist_ok=True)
-        shutil.copyfile(args.sweep / "index.csv", args.output / "index.csv")
-        (args.output / "table.md").write_text(
-            f"{text}\n\n{len(rows)} points done; made by `python "
-            "scripts/readings_table.py runs/readings -o media/readings`\n")
+        readings.write_table(args.sweep, args.output, text, len(rows),
+                             "python scripts/readings_table.py runs/readings -o media/readings")
     return 0
 
 

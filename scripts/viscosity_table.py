@@ -11,7 +11,6 @@ and homogeneous, with z against the defaults (:mod:`activegran.analysis.readings
 """
 
 import argparse
-import shutil
 import sys
 from pathlib import Path
 
@@ -33,11 +32,8 @@ def main(argv=None) -> int:
     print(text)
     print(f"\n{len(points)} points done")
     if args.output:
-        args.output.mkdir(parents=True, exist_ok=True)
-        shutil.copyfile(args.sweep / "index.csv", args.output / "index.csv")
-        (args.output / "table.md").write_text(
-            f"{text}\n\n{len(points)} points done; made by `python scripts/viscosity_table.py "
-            f"{args.sweep} -o {args.output}`\n")
+        readings.write_table(args.sweep, args.output, text, len(points),
+                             f"python scripts/viscosity_table.py {args.sweep} -o {args.output}")
     return 0
 
 

@@ -39,9 +39,20 @@ def label(config: dict, keys=KEYS) -> str:
         section, name = key.split(".")
         value = config.get(section, {}).get(name, getattr(getattr(default, section), name))
         if value != getattr(getattr(default, section), name):
-            changed.append(f"{key} = {value:g}" if isinstance(value, float) else
-                           f"{key} = {value}")
+            text = (str(value).lower() if isinstance(value, bool) else
+                    f"{value:g}" if isinstance(value, float) else str(value))
+            changed.append(f"{key} = {text}")
     return ", ".join(changed) or DEFAULTS
+
+
+def write_table(sweep: Path, output: Path, text: str, points: int, command: str):
+    """``output``/index.csv (the sweep's) and ``output``/table.md (``text`` and how it was
+    made)."""
+    import shutil
+
+    output.mkdir(parents=True, exist_ok=True)
+    shutil.copyfile(Path(sweep) / "index.csv", output / "index.csv")
+    (output / "table.md").write_text(f"{text}\n\n{points} points done; made by `{command}`\n")
 
 
 def _verdict(text) -> bool:
