@@ -38,8 +38,12 @@ def main(argv=None) -> int:
              f" ({chosen.unchecked} without verdicts, kept).", "",
              fixed_volume.markdown(result)]
     if left:
-        lines += ["Left out:", ""] + [f"* I = {r['inertial_number']:g}, A = {r['activity']:g}, "
-                                      f"seed {r['seed']}: {r['reason']}" for r in left] + [""]
+        lines += ["Left out:", ""]
+        for r in left:
+            seed = "-" if r["seed"] is None else f"{r['seed']:g}"
+            lines.append(f"* phi = {r['phi']:.4g}, I = {r['inertial_number']:g}, "
+                         f"A = {r['activity']:g}, seed {seed}: {r['reason']}")
+        lines.append("")
     text = "\n".join(lines)
     print(text)
     if args.output:

@@ -76,6 +76,20 @@ def test_phi_t_is_not_determined_outside_the_campaign():
     assert "phi_t not determined" in fixed_volume.markdown(r)
 
 
+def test_a_g_c_near_zero_with_a_tiny_error_counts_as_zero():
+    """G_c falling on a line to zero at 0.81, the densest volume a little above zero with a
+    line-fit error far below the model's (a solid's G_c is zero only as the line's limit):
+    phi_t = 0.81, not "denser than the campaign"; red when the error floor or the zero
+    tolerance goes (zero_tolerance = 0)."""
+    phi = np.array([0.70, 0.74, 0.77, 0.80, 0.82])
+    g_c = np.r_[5.0 * (0.81 - phi[:4]), 0.0008]
+    err = np.array([0.02, 0.02, 0.003, 0.001, 0.0001])
+    t = fixed_volume.transition(phi, g_c, err)
+    assert t.ok and t.params["root"] == pytest.approx(0.81, abs=3e-3)
+    strict = fixed_volume.transition(phi, g_c, err, zero_tolerance=0.0)
+    assert not strict.ok and "denser than the campaign" in strict.reason
+
+
 def test_rows_without_a_positive_mu_are_left_out_and_figures_are_drawn(tmp_path):
     t = campaign(volumes=(0.70, 0.72, 0.80))
     t["mu"][0] = -0.01

@@ -20,6 +20,11 @@ from activegran.analysis.tables import Table, column
 
 PHI_DECIMALS = 4        # area fractions that round alike are one volume
 LOW_GAMMA_POINTS = 3    # the smallest Gamma of a volume that G_c is fitted through
+# a G_c this small counts as zero, and no G_c weighs in the hinge as if known better than half
+# of it: the line through 2-3 points a volume gives G_c errors of 1e-4 where the model's
+# (a solid's G = Gamma / mu_y has G_c = 0 only as the line's limit) is of 1e-3 (as
+# RigidityTransition's zero_tolerance for mu_c)
+ZERO_TOLERANCE = 0.01
 
 
 @dataclass(frozen=True)
@@ -68,24 +73,27 @@ def critical_fluidity(gamma, g, g_err, points: int = LOW_GAMMA_POINTS) -> FitRes
     return fit
 
 
-def transition(phi, g_c, g_c_err, resamples: int = 400, seed: int = 0) -> FitResult:
+def transition(phi, g_c, g_c_err, resamples: int = 400, seed: int = 0,
+               zero_tolerance: float = ZERO_TOLERANCE) -> FitResult:
     """``phi_t``: the hinge ``G_c = s (phi_t - phi)`` below ``phi_t`` and 0 above, fitted to
     every volume by weighted least squares (``s`` in closed form for each ``phi_t`` of a fine
-    scan), its error half the central 68 % of a bootstrap over the volumes.  Not determined
-    when no ``G_c`` is above its error, or when the best hinge lies beyond the densest
-    volume (fluid at every one)."""
+    scan; each ``G_c``'s error at least ``zero_tolerance / 2``), its error half the central
+    68 % of a bootstrap over the volumes.  Not determined when no ``G_c`` is above its error,
+    or when no volume at or above the best hinge's root has reached zero (``G_c <=
+    max(zero_tolerance, 2 err)``: fluid at every one, ``phi_t`` denser than the campaign)."""
     phi, g_c, g_c_err = (np.asarray(a, dtype=float) for a in (phi, g_c, g_c_err))
     keep = np.isfinite(phi) & np.isfinite(g_c) & np.isfinite(g_c_err) & (g_c_err > 0)
-    phi, g_c, w = phi[keep], g_c[keep], 1.0 / g_c_err[keep] ** 2
+    phi, g_c, err = phi[keep], g_c[keep], g_c_err[keep]
+    w = 1.0 / np.maximum(err, 0.5 * zero_tolerance) ** 2
     names = ("slope", "root")
-    if not np.any(g_c > g_c_err[keep]):
+    if not np.any(g_c > err):
         return FitResult.failed(names, "no G_c above its error: solid at every area "
                                 "fraction", int(keep.sum()))
     if phi.size < 3:
         return FitResult.failed(names, f"G_c at {phi.size} area fraction(s): the hinge "
                                 "needs three", int(phi.size))
     best = _hinge(phi, g_c, w)
-    if best[1] >= phi.max():
+    if not np.any((phi >= best[1] - 1e-9) & (g_c <= np.maximum(zero_tolerance, 2 * err))):
         return FitResult.failed(names, f"G_c stays above zero up to phi = {phi.max():.4g}: "
                                 "phi_t is denser than the campaign", int(phi.size))
     rng = np.random.default_rng(seed)

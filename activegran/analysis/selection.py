@@ -27,16 +27,16 @@ class Selection:
         return {name: np.asarray(col)[mask] for name, col in table.items()}
 
     def left_out(self, table: Table) -> list[dict]:
-        """The rows left out: point id, I, A, seed and the reason."""
+        """The rows left out: point id, I, A, seed, phi and the reason."""
         ids = table.get("point_id", np.array([""] * len(self.keep)))
         out = []
-        seeds = column(table, "seed")
+        seeds, phi = column(table, "seed"), column(table, "phi")
         for k in np.flatnonzero(~self.keep):
             out.append({"point_id": str(ids[k]),
                         "inertial_number": float(table["inertial_number"][k]),
                         "activity": float(table["activity"][k]),
                         "seed": float(seeds[k]) if np.isfinite(seeds[k]) else None,
-                        "reason": self.reasons[k]})
+                        "phi": float(phi[k]), "reason": self.reasons[k]})
         return out
 
 
