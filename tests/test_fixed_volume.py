@@ -109,7 +109,7 @@ def test_every_shipped_sweep_file_loads_and_the_constant_volume_one_fixes_the_bo
     for path in sorted(folder.glob("*.toml")):
         assert spec.load(path).points, path.name
     points = spec.load(folder / "constant_volume.toml").points
-    assert len(points) == 53   # 8 area fractions x 6 Gamma, and 0.82, 0.84 at small Gamma
+    assert len(points) == 51   # 8 area fractions x 6 Gamma, and 0.82 at the 3 smallest
     gammas = {round(p.config.flow.inertial_number / math.sqrt(p.config.flow.activity), 6)
               for p in points}
     assert gammas == set(GAMMAS)
