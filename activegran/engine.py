@@ -221,10 +221,6 @@ class Engine:
         if self.watch is not None:
             self.watch.restart()
 
-    def set_law(self, *args, **kw):
-        """:meth:`State.set_law`."""
-        self.state.set_law(*args, **kw)
-
     def observe(self):
         """Orientation histograms and elastic energy halves (:meth:`Observation.observe`)."""
         self.observation.observe()

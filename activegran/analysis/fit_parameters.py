@@ -36,6 +36,7 @@ def _parameters(table, rheo, rig, newt, qs, nsd, iso, cv, lim, nsd_ck) -> dict:
     """Everything fitted, as one JSON-able dict; ``nsd_ck`` is the normal stress difference
     fit of the contact + kinetic reading (``delta_sigma_ck``)."""
     warnings = []
+    a_ref, _, note = rig.threshold()   # where the fits above the transition start
     strain = column(table, "strain_averaged")
     short = int(np.sum(strain < MIN_STRAIN))
     if short:
@@ -80,8 +81,7 @@ def _parameters(table, rheo, rig, newt, qs, nsd, iso, cv, lim, nsd_ck) -> dict:
             "fit": rig.fit.as_dict(),
             "line_through_falling_part": rig.line.as_dict(),
             "bracket": [json_number(x) for x in rig.bracket],
-            "fits_above": {"activity": json_number(rig.threshold()[0]),
-                           "note": rig.threshold()[2]},
+            "fits_above": {"activity": json_number(a_ref), "note": note},
         },
         "newtonian": {"reason": newt.reason, "i_max": newt.i_max,
                       "i_max_over_i0": newt.i_max_over_i0,
