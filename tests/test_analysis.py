@@ -82,6 +82,7 @@ def synthetic_index(rng, activities=np.linspace(0, 1, 11), inertial=np.geomspace
 def write_csv(table, path):
     """What the sweep runner writes: a header, dz_hist as a JSON list string."""
     names = list(table)
+    path.parent.mkdir(parents=True, exist_ok=True)
     with open(path, "w", newline="") as fh:
         w = csv.writer(fh)
         w.writerow(names)
@@ -570,3 +571,59 @@ def test_a_bracketed_a_t_lets_the_fits_above_the_transition_start_at_the_first_z
     assert np.isfinite(full.a_t) and full.threshold() == (full.a_t, full.a_t_err, None)
     none = RigidityTransition(min_points=8).compute(a[:3], mu_c[:3], np.full(3, 0.005))
     assert np.isnan(none.threshold()[0])
+
+
+def test_several_sweeps_are_analysed_as_one_index(tmp_path):
+    """Two sweep directories read together give the report of their union: the same fits as
+    one index holding every point; a column one of them lacks (the verdicts of an older
+    sweep) is NaN there, so its rows count as unchecked while the other's banded point is left
+    out; run files are named from the directories' common folder; a point in both is an
+    error."""
+    from activegran.analysis.cli import AnalyzeError, add_analyze_parser, analyze_main
+    from activegran.analysis.sweep_index import join_indexes
+
+    table = synthetic_index(np.random.default_rng(12), noise=2e-3)
+    n = len(table["activity"])
+    table["point_id"] = np.array([f"p{k:03d}" for k in range(n)])
+    table["file"] = np.array([f"points/p{k:03d}.h5" for k in range(n)])
+    newer = table["activity"] >= 0.45
+    parts = {"old": {k: v[~newer] for k, v in table.items()},
+             "new": {k: v[newer] for k, v in table.items()}}
+    m = int(newer.sum())
+    parts["new"].update(stationary=np.ones(m), homogeneous=np.ones(m), banded_share=np.zeros(m))
+    parts["new"]["homogeneous"][0], parts["new"]["banded_share"][0] = 0.0, 0.5
+    for name, part in parts.items():
+        write_csv(part, tmp_path / "sweeps" / name / "index.csv")
+    one = dict(table, stationary=np.full(n, np.nan), homogeneous=np.full(n, np.nan),
+               banded_share=np.full(n, np.nan))
+    for key in ("stationary", "homogeneous", "banded_share"):
+        one[key][newer] = parts["new"][key]
+    write_csv(one, tmp_path / "one" / "index.csv")
+
+    joined, base = join_indexes([tmp_path / "sweeps" / "old", tmp_path / "sweeps" / "new"])
+    assert base == (tmp_path / "sweeps").resolve()
+    assert joined["file"][0] == "old/points/p000.h5"
+    assert joined["file"][-1] == f"new/points/p{np.flatnonzero(newer)[-1]:03d}.h5"
+    assert np.isnan(joined["homogeneous"][: n - m]).all()
+
+    both = analyze([tmp_path / "sweeps" / "old", tmp_path / "sweeps" / "new" / "index.csv"],
+                   tmp_path / "report").parameters
+    single = analyze(tmp_path / "one", tmp_path / "report1").parameters
+    assert both["n_points_all"] == n and both["n_points"] == n - 1
+    assert [r["point_id"] for r in both["left_out"]] == [f"p{np.flatnonzero(newer)[0]:03d}"]
+    assert both["rigidity_transition"] == single["rigidity_transition"]
+    md = (tmp_path / "report" / "report.md").read_text()
+    assert f"{n - m} point(s) carry no stationarity or homogeneity verdict" in md
+
+    with pytest.raises(ValueError, match="point p000 is in both .*give each sweep once"):
+        join_indexes([tmp_path / "sweeps" / "old", tmp_path / "sweeps" / "old" / "index.csv"])
+    import argparse
+
+    sub = argparse.ArgumentParser().add_subparsers(dest="command")
+    add_analyze_parser(sub)
+    args = sub.choices["analyze"].parse_args([str(tmp_path / "sweeps" / "old"),
+                                              str(tmp_path / "sweeps" / "new")])
+    with pytest.raises(AnalyzeError, match="several sweeps need the report's directory: add -o"):
+        analyze_main(args)
+    args.output = str(tmp_path / "report2")
+    assert analyze_main(args) == 0 and (tmp_path / "report2" / "report.md").is_file()

@@ -15,12 +15,16 @@ class AnalyzeError(ValueError):
 
 
 def add_analyze_parser(subparsers) -> argparse.ArgumentParser:
-    """``activegran analyze DIR [-o REPORT_DIR]``."""
+    """``activegran analyze DIR [DIR ...] [-o REPORT_DIR]``."""
     p = subparsers.add_parser("analyze", help="fit the rheology of a sweep into a report",
                               description="Read DIR/index.csv and write fits, figures and "
-                                          "report.md (docs/model.md section 7).")
-    p.add_argument("directory", help="sweep directory (holding index.csv) or the CSV itself")
-    p.add_argument("-o", "--output", help="report directory (default: DIR/report)")
+                                          "report.md (docs/model.md section 7); several "
+                                          "sweeps are read as one index.")
+    p.add_argument("directory", nargs="+",
+                   help="sweep directory (holding index.csv) or the CSV itself; several: "
+                        "their points together (a point in two of them is an error)")
+    p.add_argument("-o", "--output", help="report directory (default: DIR/report; with "
+                                          "several sweeps, required)")
     p.add_argument("--homogeneous-only", action="store_true",
                    help="average each point over its homogeneous samples only (its run file: "
                         "the banded episodes left out), with the strain kept (strain_kept)")
@@ -28,20 +32,27 @@ def add_analyze_parser(subparsers) -> argparse.ArgumentParser:
 
 
 def analyze_main(args) -> int:
-    """Write the report of the sweep the parsed arguments name; a missing index:
+    """Write the report of the sweep(s) the parsed arguments name; a missing index:
     :class:`AnalyzeError` (a ValueError: the CLI prints it in one line)."""
-    source = Path(args.directory)
-    folder = source.parent if source.suffix.lower() == ".csv" else source
-    csv_path = source if source.suffix.lower() == ".csv" else source / "index.csv"
-    if csv_path.is_dir():
-        raise AnalyzeError(f"{csv_path} is a directory, not the sweep index: give DIR or DIR/index.csv")
-    if not csv_path.is_file():
-        raise AnalyzeError(f"{csv_path} does not exist (run activegran sweep first)")
-    out = Path(args.output) if args.output else folder / "report"
-    _files_not_in_use(csv_path, folder)
+    sources = [args.directory] if isinstance(args.directory, str) else list(args.directory)
+    if len(sources) > 1 and not args.output:
+        raise AnalyzeError("several sweeps need the report's directory: add -o REPORT_DIR")
+    csv_paths = []
+    for source in map(Path, sources):
+        folder = source.parent if source.suffix.lower() == ".csv" else source
+        csv_path = source if source.suffix.lower() == ".csv" else source / "index.csv"
+        if csv_path.is_dir():
+            raise AnalyzeError(f"{csv_path} is a directory, not the sweep index: give DIR or "
+                               "DIR/index.csv")
+        if not csv_path.is_file():
+            raise AnalyzeError(f"{csv_path} does not exist (run activegran sweep first)")
+        _files_not_in_use(csv_path, folder)
+        csv_paths.append(csv_path)
+    out = Path(args.output) if args.output else csv_paths[0].parent / "report"
     from activegran.analysis import analyze
 
-    rep = analyze(source, out, homogeneous=getattr(args, "homogeneous_only", False))
+    rep = analyze(csv_paths[0] if len(csv_paths) == 1 else csv_paths, out,
+                  homogeneous=getattr(args, "homogeneous_only", False))
     print(f"activegran analyze: {len(rep.files)} files in {rep.out_dir} "
           f"(see {Path(rep.out_dir) / 'report.md'})")
     return 0

@@ -58,6 +58,8 @@ from activegran.analysis.sweep_index import (
     MIN_STRAIN,
     ORIENTATION_COLUMNS,
     REQUIRED_COLUMNS,
+    index_csv,
+    join_indexes,
     load_index,
 )
 from activegran.analysis.tables import column, quasi_static
@@ -381,18 +383,21 @@ def homogeneous_only(table: dict, base: Path) -> dict:
 
 
 def analyze(index_path, out_dir, homogeneous: bool = False, **analyses) -> Report:
-    """CLI entry point: ``activegran analyze DIR -o REPORT_DIR``.
+    """CLI entry point: ``activegran analyze DIR [DIR ...] -o REPORT_DIR``.
 
-    ``index_path`` is the sweep directory (holding ``index.csv``) or the CSV itself;
-    ``analyses`` are passed on to :func:`make_report`. The run files the index names (column
-    ``file``, relative to the index's folder) give the velocity correlations.
+    ``index_path`` is the sweep directory (holding ``index.csv``), the CSV itself, or a list of
+    them read as one index (:func:`join_indexes`); ``analyses`` are passed on to
+    :func:`make_report`. The run files the index names (column ``file``, relative to the
+    index's folder) give the velocity correlations.
     """
-    table = load_index(index_path)
-    if not isinstance(index_path, Mapping):
-        path = Path(index_path)
-        base = path.parent if path.is_file() else path
-        if homogeneous:
-            table = homogeneous_only(table, base)
-        if "correlations" not in analyses:
-            analyses["correlations"] = correlation.sweep_correlations(table, base)
+    if isinstance(index_path, Mapping):
+        return make_report(load_index(index_path), out_dir, **analyses)
+    if isinstance(index_path, (list, tuple)):
+        table, base = join_indexes(index_path)
+    else:
+        table, base = load_index(index_path), index_csv(index_path).parent
+    if homogeneous:
+        table = homogeneous_only(table, base)
+    if "correlations" not in analyses:
+        analyses["correlations"] = correlation.sweep_correlations(table, base)
     return make_report(table, out_dir, **analyses)

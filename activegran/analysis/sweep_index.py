@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import csv
 import json
+import os
 from collections.abc import Mapping
 from pathlib import Path
 
@@ -81,6 +82,54 @@ def load_index(path_or_dict) -> dict[str, np.ndarray]:
             raise ValueError(f"{source}: column '{name}' has {len(table[name])} rows, "
                              f"expected {n}")
     return table
+
+
+def index_csv(source) -> Path:
+    """The index file a source names: a sweep directory (its ``index.csv``) or the CSV."""
+    path = Path(source)
+    return path / "index.csv" if path.is_dir() else path
+
+
+def join_indexes(sources) -> tuple[dict[str, np.ndarray], Path]:
+    """Several sweep indexes read as one (:func:`load_index` each), and the folder their run
+    files are named from: their folders' common one, each row's ``file`` rewritten relative to
+    it. A column one index lacks is NaN (or "") in its rows; a point (``point_id``) in two of
+    them is an error, with the sweeps named."""
+    paths = [index_csv(s) for s in sources]
+    tables = [load_index(p) for p in paths]
+    folders = [p.resolve().parent for p in paths]
+    base = Path(os.path.commonpath(folders))
+    seen: dict[str, Path] = {}
+    for path, table in zip(paths, tables):
+        for pid in table.get("point_id", ()):
+            if str(pid) in seen:
+                raise ValueError(f"point {pid} is in both {seen[str(pid)]} and {path}: "
+                                 "give each sweep once")
+            seen[str(pid)] = path
+    for folder, table in zip(folders, tables):
+        if "file" in table:
+            table["file"] = np.asarray([os.path.relpath(folder / str(f), base) if str(f) else ""
+                                        for f in table["file"]], dtype=str)
+    names = list(dict.fromkeys(n for t in tables for n in t))
+    joined: dict[str, np.ndarray] = {}
+    for name in names:
+        parts = []
+        for table in tables:
+            rows = len(table["inertial_number"])
+            if name in table:
+                parts.append(table[name])
+                continue
+            like = next(t[name] for t in tables if name in t)
+            if like.dtype.kind in "US":
+                parts.append(np.full(rows, "", dtype=str))
+            else:
+                parts.append(np.full((rows,) + like.shape[1:], np.nan))
+        if len({p.shape[1:] for p in parts}) > 1:
+            raise ValueError(f"column '{name}' has different widths in {', '.join(map(str, paths))}")
+        kinds = {p.dtype.kind for p in parts}
+        joined[name] = (np.concatenate([p.astype(str) for p in parts]) if kinds & {"U", "S"}
+                        else np.concatenate(parts))
+    return joined, base
 
 
 def _floats(values, name: str, source: str) -> np.ndarray:
