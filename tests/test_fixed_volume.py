@@ -1,6 +1,7 @@
 """The constant-volume campaign's analysis (activegran.analysis.fixed_volume) on a constructed
 campaign with a known G_c(phi) and a maximum of G(Gamma) at Gamma = 0.8."""
 
+import dataclasses
 import math
 from pathlib import Path
 
@@ -115,6 +116,14 @@ def test_every_shipped_sweep_file_loads_and_the_constant_volume_one_fixes_the_bo
     assert gammas == set(GAMMAS)
     assert all(not p.config.barostat.enabled and p.config.barostat.area_fraction > 0
                for p in points)
+    # the points continued to a strain of 40 are the campaign's own but for the strain
+    longer = spec.load(folder / "constant_volume_long.toml").points
+    same = {repr(dataclasses.replace(p.config, run=dataclasses.replace(p.config.run, strain=0.0)))
+            for p in points}
+    assert len(longer) == 12 and all(p.config.run.strain == 42.0 for p in longer)
+    assert all(repr(dataclasses.replace(p.config, run=dataclasses.replace(p.config.run,
+                                                                          strain=0.0))) in same
+               for p in longer)
 
 
 def test_the_study_script_reads_an_index_and_writes_the_report(tmp_path, capsys):
