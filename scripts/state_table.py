@@ -2,6 +2,7 @@
 
     activegran sweep scripts/sweeps/steady_homogeneous.toml runs/steady
     python scripts/state_table.py runs/steady -o media/steady_homogeneous [--keep-earlier]
+    python scripts/state_table.py runs/steady --upto 42     # each run's first strain of 42
 
 Reads every finished run file ``DIR/points/*.h5`` (:func:`activegran.analysis.states.
 sweep_states`) and writes ``points.csv``, ``table.md`` and ``states.png`` (the states over
@@ -27,12 +28,15 @@ def main(argv=None) -> int:
                    help="keep the rows of the -o folder's points.csv whose run files DIR does "
                         "not hold (runs of an earlier session whose files are gone); a run in "
                         "DIR replaces its earlier row")
+    p.add_argument("--upto", type=float, metavar="STRAIN",
+                   help="read each run up to this strain only: the states a run that long "
+                        "would have had (the same trajectory), e.g. a campaign's shorter window")
     args = p.parse_args(argv)
     if not Path(args.directory, "points").is_dir():
         print(f"state_table: {args.directory} has no points/ folder: give a sweep directory",
               file=sys.stderr)
         return 1
-    rows, skipped = states.sweep_states(args.directory)
+    rows, skipped = states.sweep_states(args.directory, args.upto)
     earlier = Path(args.output or "", "points.csv")
     if args.keep_earlier and args.output and earlier.is_file():
         have = {r["file"] for r in rows}

@@ -189,6 +189,11 @@ def test_state_table_reads_the_states_of_the_run_files(tiny_run_file, tmp_path, 
     assert mod.main([str(folder), "-o", str(tmp_path / "out")]) == 0   # without: dropped
     assert [r["file"] for r in states.read_csv(tmp_path / "out" / "points.csv")] == ["a.h5"]
     assert mod.main([str(tmp_path / "nowhere")]) == 1
+    # --upto: each run read up to that strain, as a run that long
+    whole = states.read_csv(tmp_path / "out" / "points.csv")[0]["strain_averaged"]
+    assert mod.main([str(folder), "-o", str(tmp_path / "half"), "--upto", "0.15"]) == 0
+    half = states.read_csv(tmp_path / "half" / "points.csv")[0]["strain_averaged"]
+    assert whole > 0.25 and 0.12 < half <= 0.15
 
 
 def test_swim_table_reads_the_windows_of_the_run_files(tiny_run_file, tmp_path, capsys):

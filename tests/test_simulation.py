@@ -108,6 +108,24 @@ def test_cli_run_writes_complete_file(tmp_path, capsys):
                 "mu_ckw", "delta_sigma_p_ckwn_err", "swim_records"):
         assert again[key] == summary[key], key
     np.testing.assert_array_equal(again["swim_lab"], summary["swim_lab"])
+    # a shorter run records the longer one's samples up to its strain (and one more at its
+    # end, off the sample grid): run_summary(upto) of the longer is the shorter's summary
+    short = tmp_path / "short.h5"
+    assert main(["run", "-N", "40", "--strain", "0.3", "--transient", "0.1", "-I", "0.1",
+                 "--set", "preparation.duration=2", "--set", "run.frame_interval=0.2",
+                 "--set", "run.swim_window_spacing=0.05", "--set", "run.swim_windows=3",
+                 "-q", "-o", str(short)]) == 0
+    capsys.readouterr()
+    mine, theirs = io.read_observables(out), io.read_observables(short)
+    n = len(theirs["mu"][1]) - 1
+    assert theirs["strain"][1][n - 1] <= 0.3 < theirs["strain"][1][n]
+    np.testing.assert_array_equal(mine["mu"][1][:n], theirs["mu"][1][:n])
+    upto = run_summary(out, upto=0.3)
+    assert "steps" not in upto and upto["strain_averaged"] < summary["strain_averaged"] - 0.05
+    shorter = run_summary(short, upto=float(theirs["strain"][1][n - 1]))
+    for key in ("mu", "mu_err", "phi", "delta_z", "stationary", "homogeneous", "axis_ex_raw",
+                "mu_ckw", "delta_sigma_p_ckwn_err", "swim_records", "strain_averaged"):
+        assert upto[key] == shorter[key], key
     assert main(["info", str(out)]) == 0
     info = capsys.readouterr().out
     assert "complete" in info and "stationary = false" in info

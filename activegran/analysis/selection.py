@@ -74,42 +74,50 @@ def steady_homogeneous(table: Table) -> Selection:
     return Selection(keep=keep, reasons=tuple(reasons), unchecked=unchecked)
 
 
-def run_summary(path, homogeneous_only: bool = False) -> dict:
+def run_summary(path, homogeneous_only: bool = False, upto: float | None = None) -> dict:
     """The summary of a run file recomputed from its samples (the observables it stored) by
     :func:`activegran.observables.steady_state`; ``homogeneous_only``: averaged over the samples
-    outside its banded episodes, with ``strain_kept``."""
+    outside its banded episodes, with ``strain_kept``; ``upto``: of its samples up to that
+    strain only, which is the summary a run of that strain would have written (the same
+    trajectory up to there), without ``steps``."""
     from activegran import config, io
     from activegran.observables import steady_state
     from activegran.operations import Track
 
     obs = io.read_observables(path)
     cfg = config.from_dict(tomllib.loads(io.read_config_text(path)))
-    rows = len(obs["mu"][1])
+    strain = obs["strain"][1]
+    rows = len(strain)
     scalars = [k for k, (_, v) in obs.items() if np.ndim(v) == 1 and len(v) == rows]
+    if upto is not None:
+        rows = int(np.sum(strain <= upto * (1 + 1e-9)))
     track = Track(total_steps=0, obs_every=1, frame_every=1, kymo_every=1)
     track.samples = [{k: float(obs[k][1][i]) for k in scalars} for i in range(rows)]
     track.hist_x = list(obs["orientation_histogram_x"][1][:rows])
     track.hist_v = list(obs["orientation_histogram_v"][1][:rows])
     track.dz_hist = list(obs["delta_z_histogram"][1][:rows])
-    track.swim = swim_records(obs)
+    track.swim = swim_records(obs, upto)
     summary = steady_state(cfg, track, homogeneous_only=homogeneous_only)
-    try:
-        summary["steps"] = int(io.read_summary(path)["steps"])
-    except (io.RunFileError, KeyError):
-        summary.pop("steps")
+    summary.pop("steps")
+    if upto is None:
+        try:
+            summary["steps"] = int(io.read_summary(path)["steps"])
+        except (io.RunFileError, KeyError):
+            pass
     return summary
 
 
-def swim_records(obs: dict):
+def swim_records(obs: dict, upto: float | None = None):
     """The swim-stress windows' records of a run file's observables (None without them), each
-    at the strain of the sample it was made at."""
+    at the strain of the sample it was made at (up to the strain ``upto``)."""
     from activegran.swim import SwimWindows
 
     if "swim_window_stress" not in obs:
         return None
     times, stress = obs["swim_window_stress"]
     strain_at = dict(zip(obs["strain"][0].tolist(), obs["strain"][1].tolist()))
-    rows = [k for k, t in enumerate(times.tolist()) if t in strain_at]
+    rows = [k for k, t in enumerate(times.tolist()) if t in strain_at
+            and (upto is None or strain_at[t] <= upto * (1 + 1e-9))]
     windows = SwimWindows(stress.shape[2], 1)
     windows.records = [dict(strain=strain_at[float(times[k])], time=float(times[k]),
                             swim=stress[k], corr_e=obs["orientation_correlation"][1][k],
