@@ -275,6 +275,11 @@ def test_huge_sizes_are_refused_before_anything_is_allocated(overrides, key):
 def test_what_a_researcher_needs_stays_allowed():
     for n in (11, 1000, 10**6, 10**7):
         assert config.load(overrides={"system.particles": n}).system.particles == n
+    for k in (100.0, 1e3, 1e5, 1e6):   # the stiffness study's kappa = k_n / P and beyond
+        assert config.load(overrides={"contact.stiffness": k}).contact.stiffness == k
+    with pytest.raises(config.ConfigError) as exc:   # softer: overlaps past the health limit
+        config.load(overrides={"contact.stiffness": 50.0})
+    one_line_naming(str(exc.value), ["contact.stiffness", "allowed [100"])
 
 
 @pytest.mark.parametrize("over, smallest", [({}, 11), ({"engine.skin": 0.1}, 8),
