@@ -2,6 +2,8 @@
 
     activegran sweep scripts/sweeps/constant_volume.toml runs/constant_volume
     python scripts/constant_volume_study.py runs/constant_volume -o media/constant_volume_report
+    python scripts/constant_volume_study.py runs/constant_volume --a-t 0.512   # + each volume
+                         # in the variables of the pressure-controlled runs, whose A_t is 0.512
 
 Reads the sweep's index.csv, keeps its steady, homogeneous points (those left out are listed
 with why), and writes ``report.md``, ``fit.json``, ``g_of_gamma.png`` and ``g_c_of_phi.png``
@@ -24,6 +26,11 @@ def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("directory", help="sweep directory (its index.csv is read)")
     p.add_argument("-o", "--output", help="folder for report.md, fit.json and the figures")
+    p.add_argument("--a-t", type=float, metavar="A_T",
+                   help="the rigidity transition of the pressure-controlled runs (e.g. "
+                        "rigidity_transition.a_t of the quasi-static report's "
+                        "fit_parameters.json): adds each volume in their variables, and the "
+                        "area fraction whose own pressure puts it at A_t")
     args = p.parse_args(argv)
     try:
         table = load_index(args.directory)
@@ -37,6 +44,10 @@ def main(argv=None) -> int:
              f"{int(chosen.keep.sum())} of {len(chosen.keep)} points steady and homogeneous"
              f" ({chosen.unchecked} without verdicts, kept).", "",
              fixed_volume.markdown(result)]
+    view = None
+    if args.a_t is not None:
+        view = fixed_volume.pressure_view(chosen.rows(table), args.a_t)
+        lines.append(fixed_volume.pressure_markdown(view, result))
     if left:
         lines += ["Left out:", ""]
         for r in left:
@@ -53,6 +64,10 @@ def main(argv=None) -> int:
         fit = dict(phi_t=result["phi_t"].as_dict(),
                    volumes=[{k: (None if isinstance(v, float) and v != v else v)
                              for k, v in r.items()} for r in result["volumes"]])
+        if view is not None:
+            fit["pressure_view"] = dict(a_t=view["a_t"], crossings=[
+                {k: (None if isinstance(v, float) and v != v else v) for k, v in c.items()}
+                for c in view["crossings"]])
         (out / "fit.json").write_text(json.dumps(fit, indent=1) + "\n")
         fixed_volume.figures(result, out)
     return 0

@@ -150,4 +150,34 @@ def test_the_study_script_reads_an_index_and_writes_the_report(tmp_path, capsys)
     fit = json.loads((tmp_path / "out" / "fit.json").read_text())
     assert fit["phi_t"]["root"]["value"] == pytest.approx(PHI_T, abs=2e-3)
     assert (tmp_path / "out" / "report.md").read_text() + "\n" == text
+    assert "pressure_view" not in fit
+    table["sigma_yy"] = 1.0 / (1.2 - 5.0 * (table["phi"] - 0.70))
+    write_csv(table, tmp_path / "cv" / "index.csv")
+    assert mod.main([str(tmp_path / "cv"), "-o", str(tmp_path / "out"), "--a-t", "0.95"]) == 0
+    assert "Where A' falls through A_t" in capsys.readouterr().out
+    fit = json.loads((tmp_path / "out" / "fit.json").read_text())
+    assert fit["pressure_view"]["crossings"][0]["phi_t_p"] == pytest.approx(0.75, abs=1e-6)
     assert mod.main([str(tmp_path / "nowhere")]) == 1
+
+
+def test_pressure_view_puts_each_volume_at_its_own_pressure():
+    """A volume's own pressure P' = sigma_yy makes its activity A' = A P / P': with
+    sigma_yy = 1 / (1.2 - 5 (phi - 0.70)) at A = 1, A' = 1.2 - 5 (phi - 0.70) falls through
+    A_t = 0.95 at phi = 0.75 exactly (between the volumes 0.74 and 0.76), at every Gamma that
+    has A = 1; I' = I sqrt(P / P') and mu' = mu P / P'."""
+    t = campaign()
+    t["sigma_yy"] = 1.0 / (1.2 - 5.0 * (t["phi"] - 0.70))
+    view = fixed_volume.pressure_view(t, 0.95)
+    for c in view["crossings"]:
+        if c["gamma"] <= 0.3:
+            assert c["phi_t_p"] == pytest.approx(0.75, abs=1e-6), c
+    k = 7                                     # every row is a point, in the table's order
+    p = view["points"][k]
+    assert p["phi"] == round(t["phi"][k], 4) and len(view["points"]) == len(t["mu"])
+    assert p["activity"] == pytest.approx(t["activity"][k] / t["sigma_yy"][k], rel=1e-6)
+    assert p["inertial_number"] == pytest.approx(t["inertial_number"][k] / math.sqrt(t["sigma_yy"][k]),
+                                                 rel=1e-6)
+    assert p["mu"] == pytest.approx(t["mu"][k] / t["sigma_yy"][k], rel=1e-6)
+    text = fixed_volume.pressure_markdown(view, fixed_volume.analyse(t))
+    assert "| 0.74 | 0.01 |" in text and "fluid (A' > A_t)" in text and "solid (A' < A_t)" in text
+    assert "Gamma = 0.01: phi_t_p = 0.7500" in text

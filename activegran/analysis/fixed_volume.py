@@ -140,6 +140,71 @@ def analyse(table: Table) -> dict:
     return dict(fluidity=f, volumes=rows, phi_t=phi_t)
 
 
+def pressure_view(table: Table, a_t: float) -> dict:
+    """The fixed-volume points in the variables of the pressure-controlled runs, against the
+    rigidity transition ``a_t`` found there.  A volume at ``phi`` builds its own pressure
+    ``P' = sigma_yy`` (the stress the barostat would hold at ``P``); measured in it, the point
+    is at ``A' = A P / P'``, ``I' = I sqrt(P / P')``, ``mu' = mu P / P'``.  If the two ensembles
+    describe one material (the study's ``phi_t = phi_c(A_t)``), a volume with ``A' < a_t`` in
+    the quasi-static limit has a yield stress (``G_c = 0``) and one with ``A' > a_t`` flows.
+    Per ``Gamma``, ``phi_t_p`` is the area fraction where ``A'`` falls through ``a_t``
+    (linear in ``phi`` between the two volumes on either side; NaN where ``A'`` does not cross
+    it): the volume whose own pressure is that of the transition at that shear rate."""
+    inertial, activity = column(table, "inertial_number"), column(table, "activity")
+    mu, p_own = column(table, "mu"), column(table, "sigma_yy")
+    phi = np.round(column(table, "phi"), PHI_DECIMALS)
+    ok = (activity > 0) & (p_own > 0) & np.isfinite(phi)
+    ratio = np.where(ok, p_own, np.nan)
+    gamma = np.round(inertial / np.sqrt(np.where(activity > 0, activity, 1.0)), 10)
+    points = [dict(phi=float(phi[k]), gamma=float(gamma[k]), pressure=float(ratio[k]),
+                   activity=float(activity[k] / ratio[k]),
+                   inertial_number=float(inertial[k] / np.sqrt(ratio[k])),
+                   mu=float(mu[k] / ratio[k])) for k in np.flatnonzero(ok)]
+    crossings = []
+    for g in np.unique(gamma[ok]):
+        here = sorted((p for p in points if p["gamma"] == g), key=lambda p: p["phi"])
+        vol = np.unique([p["phi"] for p in here])
+        a = np.array([np.mean([p["activity"] for p in here if p["phi"] == v]) for v in vol])
+        cross = float("nan")
+        for k in range(len(vol) - 1):
+            if (a[k] - a_t) * (a[k + 1] - a_t) <= 0 and a[k] != a[k + 1]:
+                cross = float(vol[k] + (a_t - a[k]) * (vol[k + 1] - vol[k]) / (a[k + 1] - a[k]))
+                break
+        crossings.append(dict(gamma=float(g), phi_t_p=cross, volumes=int(vol.size)))
+    return dict(a_t=float(a_t), points=points, crossings=crossings)
+
+
+def pressure_markdown(view: dict, result: dict | None = None) -> str:
+    """The table of :func:`pressure_view` at each volume's smallest ``Gamma`` (with its
+    ``G_c`` from ``result``) and the crossing ``phi_t_p`` per ``Gamma``."""
+    a_t = view["a_t"]
+    g_c = {r["phi"]: r for r in (result or {}).get("volumes", [])}
+    lines = [f"Each volume in the variables of the pressure-controlled runs (its own pressure "
+             f"P' = sigma_yy; A' = A P/P', I' = I sqrt(P/P'), mu' = mu P/P'), at its smallest "
+             f"Gamma, against A_t = {a_t:.4g} of those runs:", "",
+             "| phi | Gamma | P'/P | A' | I' | mu' | side of A_t | G_c |",
+             "|---|---|---|---|---|---|---|---|"]
+    for v in sorted({p["phi"] for p in view["points"]}):
+        here = [p for p in view["points"] if p["phi"] == v]
+        g0 = min(p["gamma"] for p in here)
+        rows = [p for p in here if p["gamma"] == g0]
+        mean = {k: float(np.mean([p[k] for p in rows]))
+                for k in ("pressure", "activity", "inertial_number", "mu")}
+        side = "solid (A' < A_t)" if mean["activity"] < a_t else "fluid (A' > A_t)"
+        r = g_c.get(v)
+        gc = ("-" if r is None or r["reason"] is not None
+              else f"{r['g_c']:.4f} ± {r['g_c_err']:.4f}")
+        lines.append(f"| {v:.4g} | {g0:.3g} | {mean['pressure']:.3f} | {mean['activity']:.3f} "
+                     f"| {mean['inertial_number']:.3g} | {mean['mu']:.4f} | {side} | {gc} |")
+    lines += ["", "Where A' falls through A_t, per Gamma (phi_t_p; linear between volumes):", ""]
+    lines += [f"* Gamma = {c['gamma']:.3g}: " + (f"phi_t_p = {c['phi_t_p']:.4f}"
+                                                 if np.isfinite(c["phi_t_p"]) else
+                                                 f"A' does not cross A_t over its "
+                                                 f"{c['volumes']} volumes")
+              for c in view["crossings"]]
+    return "\n".join(lines) + "\n"
+
+
 def markdown(result: dict) -> str:
     """The volumes' table and ``phi_t``."""
     lines = ["| phi | points | G_c | Gamma of the largest G | largest G |", "|---|---|---|---|---|"]
