@@ -4,6 +4,7 @@
     python scripts/constant_volume_study.py runs/constant_volume -o media/constant_volume_report
     python scripts/constant_volume_study.py runs/constant_volume --a-t 0.512   # + each volume
                          # in the variables of the pressure-controlled runs, whose A_t is 0.512
+        --reference media/quasistatic_report/index.csv   # + their phi at its (I', A')
 
 Reads the sweep's index.csv, keeps its steady, homogeneous points (those left out are listed
 with why), and writes ``report.md``, ``fit.json``, ``g_of_gamma.png`` and ``g_c_of_phi.png``
@@ -19,7 +20,7 @@ from pathlib import Path
 
 from activegran.analysis import fixed_volume
 from activegran.analysis.selection import steady_homogeneous
-from activegran.analysis.sweep_index import load_index
+from activegran.analysis.sweep_index import join_indexes, load_index
 
 
 def main(argv=None) -> int:
@@ -31,6 +32,9 @@ def main(argv=None) -> int:
                         "rigidity_transition.a_t of the quasi-static report's "
                         "fit_parameters.json): adds each volume in their variables, and the "
                         "area fraction whose own pressure puts it at A_t")
+    p.add_argument("--reference", nargs="+", metavar="INDEX",
+                   help="with --a-t: the pressure-controlled sweeps (directories or index.csv "
+                        "files); each volume gets their area fraction at its (I', A')")
     args = p.parse_args(argv)
     try:
         table = load_index(args.directory)
@@ -46,7 +50,15 @@ def main(argv=None) -> int:
              fixed_volume.markdown(result)]
     view = None
     if args.a_t is not None:
-        view = fixed_volume.pressure_view(chosen.rows(table), args.a_t)
+        reference = None
+        if args.reference:
+            try:
+                reference, _ = join_indexes(args.reference)
+            except (OSError, ValueError) as exc:
+                print(f"constant_volume_study: {' '.join(str(exc).split())}", file=sys.stderr)
+                return 1
+            reference = steady_homogeneous(reference).rows(reference)
+        view = fixed_volume.pressure_view(chosen.rows(table), args.a_t, reference)
         lines.append(fixed_volume.pressure_markdown(view, result))
     if left:
         lines += ["Left out:", ""]

@@ -157,6 +157,11 @@ def test_the_study_script_reads_an_index_and_writes_the_report(tmp_path, capsys)
     assert "Where A' falls through A_t" in capsys.readouterr().out
     fit = json.loads((tmp_path / "out" / "fit.json").read_text())
     assert fit["pressure_view"]["crossings"][0]["phi_t_p"] == pytest.approx(0.75, abs=1e-6)
+    assert mod.main([str(tmp_path / "cv"), "--a-t", "0.95", "--reference",
+                     str(tmp_path / "cv" / "index.csv")]) == 0
+    assert "pressure-controlled runs at (I', A') |" in capsys.readouterr().out
+    assert mod.main([str(tmp_path / "cv"), "--a-t", "0.95", "--reference",
+                     str(tmp_path / "nowhere")]) == 1
     assert mod.main([str(tmp_path / "nowhere")]) == 1
 
 
@@ -180,4 +185,14 @@ def test_pressure_view_puts_each_volume_at_its_own_pressure():
     assert p["mu"] == pytest.approx(t["mu"][k] / t["sigma_yy"][k], rel=1e-6)
     text = fixed_volume.pressure_markdown(view, fixed_volume.analyse(t))
     assert "| 0.74 | 0.01 |" in text and "fluid (A' > A_t)" in text and "solid (A' < A_t)" in text
-    assert "Gamma = 0.01: phi_t_p = 0.7500" in text
+    assert "Gamma = 0.01: phi_t_p = 0.7500" in text and "pressure-controlled runs at" not in text
+    # pressure-controlled runs whose phi is linear in (log I, A): phi_p at (I', A') exactly
+    li, aa = np.meshgrid(np.linspace(-3.5, 0, 8), np.linspace(0, 1.5, 7))
+    ref = {"inertial_number": 10 ** li.ravel(), "activity": aa.ravel(),
+           "phi": 0.82 - 0.1 * aa.ravel() - 0.01 * li.ravel()}
+    view = fixed_volume.pressure_view(t, 0.95, ref)
+    for q in view["points"]:
+        want = 0.82 - 0.1 * q["activity"] - 0.01 * math.log10(q["inertial_number"])
+        inside = q["activity"] <= 1.5 and q["inertial_number"] <= 1.0
+        assert (q["phi_p"] == pytest.approx(want, abs=1e-9)) if inside else math.isnan(q["phi_p"])
+    assert "pressure-controlled runs at (I', A') |" in fixed_volume.pressure_markdown(view)

@@ -140,7 +140,7 @@ def analyse(table: Table) -> dict:
     return dict(fluidity=f, volumes=rows, phi_t=phi_t)
 
 
-def pressure_view(table: Table, a_t: float) -> dict:
+def pressure_view(table: Table, a_t: float, reference: Table | None = None) -> dict:
     """The fixed-volume points in the variables of the pressure-controlled runs, against the
     rigidity transition ``a_t`` found there.  A volume at ``phi`` builds its own pressure
     ``P' = sigma_yy`` (the stress the barostat would hold at ``P``); measured in it, the point
@@ -149,7 +149,10 @@ def pressure_view(table: Table, a_t: float) -> dict:
     the quasi-static limit has a yield stress (``G_c = 0``) and one with ``A' > a_t`` flows.
     Per ``Gamma``, ``phi_t_p`` is the area fraction where ``A'`` falls through ``a_t``
     (linear in ``phi`` between the two volumes on either side; NaN where ``A'`` does not cross
-    it): the volume whose own pressure is that of the transition at that shear rate."""
+    it): the volume whose own pressure is that of the transition at that shear rate.
+    ``reference``: an index of pressure-controlled points; each point then has ``phi_p``, the
+    area fraction those runs have at its ``(I', A')`` (linear in ``(log I, A)`` between
+    them; NaN outside their range): one material in both ensembles has ``phi_p = phi``."""
     inertial, activity = column(table, "inertial_number"), column(table, "activity")
     mu, p_own = column(table, "mu"), column(table, "sigma_yy")
     phi = np.round(column(table, "phi"), PHI_DECIMALS)
@@ -160,6 +163,14 @@ def pressure_view(table: Table, a_t: float) -> dict:
                    activity=float(activity[k] / ratio[k]),
                    inertial_number=float(inertial[k] / np.sqrt(ratio[k])),
                    mu=float(mu[k] / ratio[k])) for k in np.flatnonzero(ok)]
+    if reference is not None:
+        from scipy.interpolate import LinearNDInterpolator
+
+        ri, ra, rp = (column(reference, c) for c in ("inertial_number", "activity", "phi"))
+        good = (ri > 0) & np.isfinite(ra) & np.isfinite(rp)
+        at = LinearNDInterpolator(np.column_stack([np.log10(ri[good]), ra[good]]), rp[good])
+        for p in points:
+            p["phi_p"] = float(at(np.log10(p["inertial_number"]), p["activity"]))
     crossings = []
     for g in np.unique(gamma[ok]):
         here = sorted((p for p in points if p["gamma"] == g), key=lambda p: p["phi"])
@@ -179,23 +190,28 @@ def pressure_markdown(view: dict, result: dict | None = None) -> str:
     ``G_c`` from ``result``) and the crossing ``phi_t_p`` per ``Gamma``."""
     a_t = view["a_t"]
     g_c = {r["phi"]: r for r in (result or {}).get("volumes", [])}
+    with_p = any("phi_p" in p for p in view["points"])
     lines = [f"Each volume in the variables of the pressure-controlled runs (its own pressure "
              f"P' = sigma_yy; A' = A P/P', I' = I sqrt(P/P'), mu' = mu P/P'), at its smallest "
              f"Gamma, against A_t = {a_t:.4g} of those runs:", "",
-             "| phi | Gamma | P'/P | A' | I' | mu' | side of A_t | G_c |",
-             "|---|---|---|---|---|---|---|---|"]
+             "| phi | Gamma | P'/P | A' | I' | mu' | side of A_t | G_c |"
+             + (" phi of the pressure-controlled runs at (I', A') |" if with_p else ""),
+             "|---|---|---|---|---|---|---|---|" + ("---|" if with_p else "")]
     for v in sorted({p["phi"] for p in view["points"]}):
         here = [p for p in view["points"] if p["phi"] == v]
         g0 = min(p["gamma"] for p in here)
         rows = [p for p in here if p["gamma"] == g0]
         mean = {k: float(np.mean([p[k] for p in rows]))
-                for k in ("pressure", "activity", "inertial_number", "mu")}
+                for k in ("pressure", "activity", "inertial_number", "mu")
+                + (("phi_p",) if with_p else ())}
         side = "solid (A' < A_t)" if mean["activity"] < a_t else "fluid (A' > A_t)"
         r = g_c.get(v)
         gc = ("-" if r is None or r["reason"] is not None
               else f"{r['g_c']:.4f} ± {r['g_c_err']:.4f}")
         lines.append(f"| {v:.4g} | {g0:.3g} | {mean['pressure']:.3f} | {mean['activity']:.3f} "
-                     f"| {mean['inertial_number']:.3g} | {mean['mu']:.4f} | {side} | {gc} |")
+                     f"| {mean['inertial_number']:.3g} | {mean['mu']:.4f} | {side} | {gc} |"
+                     + (" - |" if with_p and not np.isfinite(mean["phi_p"]) else
+                        f" {mean['phi_p']:.4f} |" if with_p else ""))
     lines += ["", "Where A' falls through A_t, per Gamma (phi_t_p; linear between volumes):", ""]
     lines += [f"* Gamma = {c['gamma']:.3g}: " + (f"phi_t_p = {c['phi_t_p']:.4f}"
                                                  if np.isfinite(c["phi_t_p"]) else
