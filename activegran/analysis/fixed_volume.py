@@ -165,12 +165,17 @@ def pressure_view(table: Table, a_t: float, reference: Table | None = None) -> d
                    mu=float(mu[k] / ratio[k])) for k in np.flatnonzero(ok)]
     if reference is not None:
         from scipy.interpolate import LinearNDInterpolator
+        from scipy.spatial import QhullError
 
         ri, ra, rp = (column(reference, c) for c in ("inertial_number", "activity", "phi"))
         good = (ri > 0) & np.isfinite(ra) & np.isfinite(rp)
-        at = LinearNDInterpolator(np.column_stack([np.log10(ri[good]), ra[good]]), rp[good])
+        try:
+            at = LinearNDInterpolator(np.column_stack([np.log10(ri[good]), ra[good]]), rp[good])
+        except (QhullError, ValueError):   # fewer than three points, or all on one line
+            at = None
         for p in points:
-            p["phi_p"] = float(at(np.log10(p["inertial_number"]), p["activity"]))
+            p["phi_p"] = (float(at(np.log10(p["inertial_number"]), p["activity"]))
+                          if at is not None else float("nan"))
     crossings = []
     for g in np.unique(gamma[ok]):
         here = sorted((p for p in points if p["gamma"] == g), key=lambda p: p["phi"])

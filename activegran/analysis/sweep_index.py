@@ -107,7 +107,7 @@ def join_indexes(sources) -> tuple[dict[str, np.ndarray], Path]:
                                  "give each sweep once")
             seen[str(pid)] = path
     for folder, table in zip(folders, tables):
-        if "file" in table:
+        if "file" in table and table["file"].dtype.kind in "US":   # (all empty: NaN floats)
             table["file"] = np.asarray([os.path.relpath(folder / str(f), base) if str(f) else ""
                                         for f in table["file"]], dtype=str)
     names = list(dict.fromkeys(n for t in tables for n in t))
