@@ -110,20 +110,24 @@ def test_every_shipped_sweep_file_loads_and_the_constant_volume_one_fixes_the_bo
     for path in sorted(folder.glob("*.toml")):
         assert spec.load(path).points, path.name
     points = spec.load(folder / "constant_volume.toml").points
-    assert len(points) == 51   # 8 area fractions x 6 Gamma, and 0.82 at the 3 smallest
-    gammas = {round(p.config.flow.inertial_number / math.sqrt(p.config.flow.activity), 6)
-              for p in points}
-    assert gammas == set(GAMMAS)
+    assert len(points) == 67   # 8 area fractions x 6 Gamma, 0.82 at the 3 smallest, 12 longer, 4
     assert all(not p.config.barostat.enabled and p.config.barostat.area_fraction > 0
                for p in points)
+    short = [p for p in points if p.config.run.strain == 22.0 and
+             p.config.flow.inertial_number >= 0.01]
+    gammas = {round(p.config.flow.inertial_number / math.sqrt(p.config.flow.activity), 6)
+              for p in short}
+    assert len(short) == 51 and gammas == set(GAMMAS)
     # the points continued to a strain of 40 are the campaign's own but for the strain
-    longer = spec.load(folder / "constant_volume_long.toml").points
-    same = {repr(dataclasses.replace(p.config, run=dataclasses.replace(p.config.run, strain=0.0)))
-            for p in points}
-    assert len(longer) == 12 and all(p.config.run.strain == 42.0 for p in longer)
-    assert all(repr(dataclasses.replace(p.config, run=dataclasses.replace(p.config.run,
-                                                                          strain=0.0))) in same
-               for p in longer)
+
+    def but_strain(p):
+        return repr(dataclasses.replace(p.config, run=dataclasses.replace(p.config.run,
+                                                                          strain=0.0)))
+
+    longer = [p for p in points if p.config.run.strain == 42.0]
+    assert len(longer) == 12 and {but_strain(p) for p in longer} <= {but_strain(p) for p in short}
+    slower = [p for p in points if p.config.flow.inertial_number == 0.003]
+    assert sorted(p.config.barostat.area_fraction for p in slower) == [0.76, 0.77, 0.78, 0.80]
 
 
 def test_the_study_script_reads_an_index_and_writes_the_report(tmp_path, capsys):
