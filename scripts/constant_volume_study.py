@@ -20,12 +20,14 @@ from pathlib import Path
 
 from activegran.analysis import fixed_volume
 from activegran.analysis.selection import steady_homogeneous
-from activegran.analysis.sweep_index import join_indexes, load_index
+from activegran.analysis.sweep_index import join_indexes
 
 
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("directory", help="sweep directory (its index.csv is read)")
+    p.add_argument("directory", nargs="+",
+                   help="sweep directory (its index.csv is read) or the CSV; several: their "
+                        "points together")
     p.add_argument("-o", "--output", help="folder for report.md, fit.json and the figures")
     p.add_argument("--a-t", type=float, metavar="A_T",
                    help="the rigidity transition of the pressure-controlled runs (e.g. "
@@ -37,7 +39,7 @@ def main(argv=None) -> int:
                         "files); each volume gets their area fraction at its (I', A')")
     args = p.parse_args(argv)
     try:
-        table = load_index(args.directory)
+        table, _ = join_indexes(args.directory)
     except (OSError, ValueError) as exc:
         print(f"constant_volume_study: {' '.join(str(exc).split())}", file=sys.stderr)
         return 1
