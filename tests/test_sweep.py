@@ -487,3 +487,22 @@ def test_a_checkpointed_group_continues_whole_when_the_sweep_plans_otherwise(
     assert [(points / p.file_name).stat().st_ino for p in pair] == inodes   # continued
     assert leftovers(d) == []
     assert rows_by_id(d) == rows_by_id(finished["dir"])
+
+
+def test_a_group_the_threads_cannot_share_evenly_is_named(tmp_path, capsys):
+    """Each thread steps whole systems: 3 on 2 threads take the time of 4, 5 on 4 that of 8."""
+    from activegran.sweep.groups import uneven_note
+
+    note = uneven_note([[1, 2, 3], [4, 5]], 2)
+    assert note.startswith("1 group(s) of 3 point(s) on 2 threads") and "1 more point" in note
+    assert "3 more point" in uneven_note([list(range(5))], 4)
+    assert uneven_note([[1, 2], [3, 4, 5, 6]], 2) is None          # even
+    assert uneven_note([[1]], 2) is None and uneven_note([[1, 2, 3]], 1) is None
+    path = write_sweep(tmp_path, TINY.replace('[0.2, 0.4]', '[0.2]').replace(
+        '[0.0, 0.5]', '[0.0, 0.25, 0.5]').replace("batch = 2", "batch = 8"))
+    assert sweep.main([str(path), str(tmp_path / "d"), "--dry-run", "--workers", "1",
+                       "--threads", "2"]) == 0
+    assert "note: 1 group(s) of 3 point(s) on 2 threads" in capsys.readouterr().out
+    assert sweep.main([str(path), str(tmp_path / "d"), "--dry-run", "--workers", "1",
+                       "--threads", "3"]) == 0
+    assert "note:" not in capsys.readouterr().out

@@ -10,7 +10,7 @@ from pathlib import Path
 
 from ..errors import one_line
 from .executors import cpu_count
-from .groups import DEFAULT_RATE, estimate, shear_steps
+from .groups import DEFAULT_RATE, estimate, shear_steps, uneven_note
 from .index import inspect_run_file
 from .locks import _describe, points_in_use
 from .runner import run
@@ -79,6 +79,11 @@ def _dry_run(sweep: Sweep, directory: Path, opts: SweepOptions, rate: float) -> 
     print(f"{len(sweep.points)} points ({done} done) in {est['groups']} group(s); "
           f"{est['particle_steps']:.3g} particle-steps, about {est['seconds'] / 3600:.2f} h "
           f"at {rate:.3g} particle-steps/s")
+    threads = (opts.threads or opts.slurm.cpus_per_task if opts.executor == "slurm"
+               else opts.threads or max(1, cpu_count() // workers))
+    note = uneven_note(est["plan"], threads)
+    if note:
+        print(f"note: {note}")
     return 0
 
 

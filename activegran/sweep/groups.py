@@ -76,6 +76,23 @@ def plan_groups(points, batch: int = DEFAULT_BATCH, workers: int = 1,
     return groups
 
 
+def uneven_note(groups, threads: int) -> str | None:
+    """A note on the groups whose systems the threads cannot share evenly, or None.  A group of
+    at least as many systems as threads runs ``engine.parallel = "systems"`` on the CPU (each
+    thread steps whole systems), so ``n`` systems on ``t`` threads take the time of
+    ``ceil(n / t)`` systems a thread: a group with ``n % t`` left over has room for
+    ``t - n % t`` more points at no cost in wall time."""
+    odd = [g for g in groups if threads > 1 and len(g) > threads and len(g) % threads]
+    if not odd:
+        return None
+    sizes = ", ".join(str(n) for n in sorted({len(g) for g in odd}))
+    room = sorted({threads - len(g) % threads for g in odd})
+    return (f"{len(odd)} group(s) of {sizes} point(s) on {threads} threads: each thread steps "
+            f"whole systems, so such a group takes as long as if it held "
+            f"{' or '.join(str(r) for r in room)} more point(s) (a batch that is a multiple of "
+            f"{threads}, or more points, uses the threads fully)")
+
+
 def estimate(sweep: Sweep, rate: float = DEFAULT_RATE, workers: int | None = None) -> dict:
     """Work and a wall-clock guess: particle-steps / rate + compile time per group / workers."""
     work = sum(particle_steps(p.config) for p in sweep.points)
@@ -83,4 +100,4 @@ def estimate(sweep: Sweep, rate: float = DEFAULT_RATE, workers: int | None = Non
     groups = plan_groups(sweep.points, sweep.options.batch, w)
     seconds = work / rate + COMPILE_S * len(groups) / w
     return dict(points=len(sweep.points), groups=len(groups), particle_steps=work,
-                seconds=seconds)
+                seconds=seconds, plan=groups)

@@ -11,7 +11,7 @@ from pathlib import Path
 
 from ..runfile import IN_USE
 from .executors import LocalExecutor, SlurmExecutor, cpu_count
-from .groups import plan_groups
+from .groups import plan_groups, uneven_note
 from .index import _set_aside, index_row, inspect_run_file, write_index
 from .locks import _drop, _held_after_wait, _in_use, _lock, _take, group_checkpoint
 from .spec import Point, Sweep, SweepError, SweepOptions, id_digest, stored_point_id
@@ -356,6 +356,10 @@ def _run_points(todo, points_dir, opts, rows, report, index, progress, out: _Out
                 "or delete them")
         report.notes.append(note)
         out.say(note)
+    uneven = uneven_note(groups, threads)
+    if uneven:
+        report.notes.append(uneven)
+        out.say(f"note: {uneven}")
     tasks = [(str(points_dir), [(p.id, p.toml) for p in g], threads) for g in groups]
     executor = _make_executor(opts, directory, workers)
     left = len(todo)
