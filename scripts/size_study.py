@@ -9,8 +9,9 @@ For each N, ``A_t`` is where ``mu(A)`` at I = 3e-3 extrapolates to zero over its
 applied to mu at this one I rather than to the quasi-static mu_c), with the error of that line
 fit.  That line depends on which points count as falling; ``A_half``, where mu first falls to
 half its passive value (linear between the two activities around it, errors propagated from
-the three mu), places the fall without a fit.  Writes ``table.md``, ``a_t_vs_n.png`` and the
-points used (``points.csv``) with -o.
+the three mu), places the fall without a fit.  Points whose verdicts say not stationary or not
+homogeneous are left out and listed (points without verdicts are kept).  Writes ``table.md``,
+``a_t_vs_n.png`` and the points (``points.csv``) with -o.
 """
 
 from __future__ import annotations
@@ -23,6 +24,8 @@ import tomllib
 from pathlib import Path
 
 import numpy as np
+
+from activegran.analysis.readings import passes
 
 INERTIAL_NUMBER = 0.003
 SHOWN = (0.5, 0.6, 0.7)
@@ -43,11 +46,15 @@ def read(directory: Path) -> list[dict]:
             if not math.isclose(float(row["inertial_number"]), INERTIAL_NUMBER):
                 continue
             config = tomllib.loads(read_config_text(directory / row["file"]))
+            why = [f"not {v} ({row.get(f'{v}_note', '')})" for v in ("stationary", "homogeneous")
+                   if not passes(row.get(v, ""))]
             out.append(dict(particles=int(config["system"]["particles"]),
                             activity=float(row["activity"]),
                             mu=float(row["mu"]), mu_err=float(row["mu_err"]),
                             delta_z=float(row["delta_z"]), delta_z_err=float(row["delta_z_err"]),
-                            strain=float(row["strain_averaged"])))
+                            strain=float(row["strain_averaged"]),
+                            checked="stationary" in row and row["stationary"] != "",
+                            left_out="; ".join(why)))
     return out
 
 
@@ -149,8 +156,15 @@ def main(argv=None) -> int:
         rows += read(args.campaign)
     if not rows:
         raise SystemExit("size_study: no done points at I = 3e-3 yet")
-    result = transition(rows)
+    kept = [r for r in rows if not r["left_out"]]
+    result = transition(kept)
     text = markdown(result)
+    unchecked = sum(not r["checked"] for r in rows)
+    notes = [f"{len(rows) - len(kept)} of {len(rows)} points left out (not steady and "
+             f"homogeneous); {unchecked} without verdicts (run before them), kept"]
+    notes += [f"* N = {r['particles']}, A = {r['activity']:g}: {r['left_out']}"
+              for r in rows if r["left_out"]]
+    text += "\n\n" + "\n".join(notes)
     print(text)
     if args.output:
         args.output.mkdir(parents=True, exist_ok=True)

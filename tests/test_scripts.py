@@ -90,6 +90,20 @@ def test_size_study_reads_n_from_the_run_files_and_finds_a_t(tiny_run_file, tmp_
     assert "| 40 |" in capsys.readouterr().out
     assert {p.name for p in (tmp_path / "out").iterdir()} == {"table.md", "a_t_vs_n.png",
                                                               "points.csv"}
+    # with verdicts: a banded point (its mu an average over two states) is left out, listed
+    bad = mu.copy()
+    bad[3] = 0.2
+    folder = sweep_dir(tmp_path / "v", tiny_run_file, {"a.h5": None}, inertial_number=i,
+                       activity=a, mu=bad, mu_err=np.full(a.size, 0.005),
+                       delta_z=np.zeros(a.size), delta_z_err=np.full(a.size, 0.01),
+                       strain_averaged=np.full(a.size, 10.0), stationary=np.ones(a.size),
+                       homogeneous=(a != 0.5).astype(float),
+                       homogeneous_note=np.where(a == 0.5, "banded 40 %", ""))
+    assert mod.main([str(folder)]) == 0
+    out = capsys.readouterr().out
+    assert "1 of 6 points left out" in out and "0 without verdicts" in out
+    assert "* N = 40, A = 0.5: not homogeneous (banded 40 %)" in out
+    assert "| 40 | 0, 0.2, 0.4, 0.6, 0.7 (10) |" in out      # A = 0.5 not in the fit
 
 
 def test_readings_table_names_each_points_setting_and_its_z(tiny_run_file, tmp_path, capsys):

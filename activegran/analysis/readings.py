@@ -55,8 +55,8 @@ def write_table(sweep: Path, output: Path, text: str, points: int, command: str)
     (output / "table.md").write_text(f"{text}\n\n{points} points done; made by `{command}`\n")
 
 
-def _verdict(text) -> bool:
-    """An index verdict column: 1/0, True/False; empty (no verdicts): True."""
+def passes(text) -> bool:
+    """An index verdict cell: 1/0, True/False; empty (no verdicts, kept unchecked): True."""
     t = str(text).strip().lower()
     return t in ("", "1", "1.0", "true", "nan")
 
@@ -78,8 +78,8 @@ def read_points(directory: Path, keys=KEYS, config_of=None) -> list[dict]:
             p = dict(reading=label(tomllib.loads(config_of(Path(directory) / row["file"])), keys),
                      inertial_number=float(row["inertial_number"]),
                      activity=float(row["activity"]), seed=int(float(row.get("seed", 1))),
-                     steady=_verdict(row.get("stationary", "")) and
-                     _verdict(row.get("homogeneous", "")))
+                     steady=passes(row.get("stationary", "")) and
+                     passes(row.get("homogeneous", "")))
             for q in QUANTITIES:
                 p[q], p[q + "_err"] = float(row.get(q, "nan")), float(row.get(q + "_err", "nan"))
             points.append(p)
