@@ -627,3 +627,35 @@ def test_several_sweeps_are_analysed_as_one_index(tmp_path):
         analyze_main(args)
     args.output = str(tmp_path / "report2")
     assert analyze_main(args) == 0 and (tmp_path / "report2" / "report.md").is_file()
+
+
+def test_a_point_left_out_on_request_is_listed_and_not_fitted(tmp_path):
+    """--leave-out POINT_ID: the point leaves the fits, listed with the reason; an id the index
+    does not hold is a one-line error."""
+    from activegran.analysis.cli import add_analyze_parser, analyze_main
+
+    table = synthetic_index(np.random.default_rng(13), noise=2e-3)
+    n = len(table["activity"])
+    table["point_id"] = np.array([f"p{k:03d}" for k in range(n)])
+    bad = int(np.flatnonzero(table["activity"] == 0)[0])
+    table["mu"][bad] = -0.05                         # an outlier, no verdicts
+    write_csv(table, tmp_path / "index.csv")
+    kept = analyze(tmp_path, tmp_path / "r1").parameters
+    assert kept["n_points"] == n and not kept["left_out"]
+    params = analyze(tmp_path, tmp_path / "r2", leave=(f"p{bad:03d}",)).parameters
+    assert params["n_points"] == n - 1
+    assert params["left_out"][0]["point_id"] == f"p{bad:03d}"
+    assert params["left_out"][0]["reason"] == "left out on request (--leave-out)"
+    mu_c = params["per_activity"][0]["mu_of_i"]["mu_c"]["value"]
+    assert mu_c > kept["per_activity"][0]["mu_of_i"]["mu_c"]["value"] + 0.01
+    assert "left out on request" in (tmp_path / "r2" / "report.md").read_text()
+    with pytest.raises(ValueError, match="--leave-out nope: no such point_id in the index"):
+        analyze(tmp_path, tmp_path / "r3", leave=("nope",))
+    import argparse
+
+    sub = argparse.ArgumentParser().add_subparsers(dest="command")
+    add_analyze_parser(sub)
+    args = sub.choices["analyze"].parse_args([str(tmp_path), "-o", str(tmp_path / "r4"),
+                                              "--leave-out", f"p{bad:03d}"])
+    assert analyze_main(args) == 0
+    assert "left out on request" in (tmp_path / "r4" / "report.md").read_text()

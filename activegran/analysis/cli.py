@@ -25,6 +25,10 @@ def add_analyze_parser(subparsers) -> argparse.ArgumentParser:
                         "their points together (a point in two of them is an error)")
     p.add_argument("-o", "--output", help="report directory (default: DIR/report; with "
                                           "several sweeps, required)")
+    p.add_argument("--leave-out", action="append", default=[], metavar="POINT_ID",
+                   help="leave this point out of the fits, listed with the reason 'left out on "
+                        "request' (e.g. a point run again, with its verdicts, in another sweep); "
+                        "repeat for several")
     p.add_argument("--homogeneous-only", action="store_true",
                    help="average each point over its homogeneous samples only (its run file: "
                         "the banded episodes left out), with the strain kept (strain_kept)")
@@ -52,7 +56,8 @@ def analyze_main(args) -> int:
     from activegran.analysis import analyze
 
     rep = analyze(csv_paths[0] if len(csv_paths) == 1 else csv_paths, out,
-                  homogeneous=getattr(args, "homogeneous_only", False))
+                  homogeneous=getattr(args, "homogeneous_only", False),
+                  leave=tuple(getattr(args, "leave_out", ())))
     print(f"activegran analyze: {len(rep.files)} files in {rep.out_dir} "
           f"(see {Path(rep.out_dir) / 'report.md'})")
     return 0

@@ -382,11 +382,28 @@ def homogeneous_only(table: dict, base: Path) -> dict:
     return table
 
 
-def analyze(index_path, out_dir, homogeneous: bool = False, **analyses) -> Report:
+def leave_out(table: dict, ids, reason: str = "left out on request (--leave-out)") -> dict:
+    """The index with the points ``ids`` (``point_id``) marked to be left out of the fits
+    (``left_out_note``: listed with ``reason`` in the report); an id the index does not hold is
+    an error."""
+    ids = [str(i) for i in ids]
+    have = [str(v) for v in table.get("point_id", [])]
+    missing = [i for i in ids if i not in have]
+    if missing:
+        raise ValueError(f"--leave-out {missing[0]}: no such point_id in the index")
+    before = table.get("left_out_note", [""] * len(table["activity"]))
+    notes = [reason if pid in ids else ("" if str(v) == "nan" else str(v))
+             for pid, v in zip(have, before)]
+    return {**table, "left_out_note": np.array(notes, dtype=str)}
+
+
+def analyze(index_path, out_dir, homogeneous: bool = False, leave: tuple = (),
+            **analyses) -> Report:
     """CLI entry point: ``activegran analyze DIR [DIR ...] -o REPORT_DIR``.
 
     ``index_path`` is the sweep directory (holding ``index.csv``), the CSV itself, or a list of
-    them read as one index (:func:`join_indexes`); ``analyses`` are passed on to
+    them read as one index (:func:`join_indexes`); ``leave``: point ids left out of the fits
+    (:func:`leave_out`); ``analyses`` are passed on to
     :func:`make_report`. The run files the index names (column ``file``, relative to the
     index's folder) give the velocity correlations.
     """
@@ -396,6 +413,8 @@ def analyze(index_path, out_dir, homogeneous: bool = False, **analyses) -> Repor
         table, base = join_indexes(index_path)
     else:
         table, base = load_index(index_path), index_csv(index_path).parent
+    if leave:
+        table = leave_out(table, leave)
     if homogeneous:
         table = homogeneous_only(table, base)
     if "correlations" not in analyses:

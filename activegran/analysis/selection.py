@@ -49,13 +49,18 @@ def _text(table: Table, name: str, k: int) -> str:
 
 def steady_homogeneous(table: Table) -> Selection:
     """The rows whose verdicts say stationary and homogeneous; rows without verdicts are kept
-    and counted as unchecked."""
+    and counted as unchecked; a row with a ``left_out_note`` (set on request, e.g. a point run
+    again elsewhere) is left out with it."""
     n = len(table["activity"])
     stationary, homogeneous = column(table, "stationary"), column(table, "homogeneous")
     keep = np.ones(n, dtype=bool)
     reasons = [""] * n
     unchecked = 0
     for k in range(n):
+        asked = _text(table, "left_out_note", k)
+        if asked:
+            keep[k], reasons[k] = False, asked
+            continue
         if not (np.isfinite(stationary[k]) and np.isfinite(homogeneous[k])):
             unchecked += 1
             continue
