@@ -3,6 +3,7 @@
     activegran sweep scripts/sweeps/steady_homogeneous.toml runs/steady
     python scripts/state_table.py runs/steady -o media/steady_homogeneous [--keep-earlier]
     python scripts/state_table.py runs/steady --upto 42     # each run's first strain of 42
+    python scripts/state_table.py runs/steady runs/transition   # several sweeps, one table
 
 Reads every finished run file ``DIR/points/*.h5`` (:func:`activegran.analysis.states.
 sweep_states`) and writes ``points.csv``, ``table.md`` and ``states.png`` (the states over
@@ -20,7 +21,8 @@ from activegran.analysis import states
 
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("directory", help="sweep directory (its points/*.h5 are read)")
+    p.add_argument("directory", nargs="+",
+                   help="sweep directory (its points/*.h5 are read); several: one table")
     p.add_argument("-o", "--output", help="folder for points.csv, table.md, states.png")
     p.add_argument("-I", "--inertial-number", type=float, default=0.01,
                    help="inertial number of the figure (default 0.01)")
@@ -32,11 +34,15 @@ def main(argv=None) -> int:
                    help="read each run up to this strain only: the states a run that long "
                         "would have had (the same trajectory), e.g. a campaign's shorter window")
     args = p.parse_args(argv)
-    if not Path(args.directory, "points").is_dir():
-        print(f"state_table: {args.directory} has no points/ folder: give a sweep directory",
-              file=sys.stderr)
-        return 1
-    rows, skipped = states.sweep_states(args.directory, args.upto)
+    rows, skipped = [], []
+    for directory in args.directory:
+        if not Path(directory, "points").is_dir():
+            print(f"state_table: {directory} has no points/ folder: give a sweep directory",
+                  file=sys.stderr)
+            return 1
+        found, missed = states.sweep_states(directory, args.upto)
+        rows, skipped = rows + found, skipped + missed
+    rows.sort(key=states.row_order)
     earlier = Path(args.output or "", "points.csv")
     if args.keep_earlier and args.output and earlier.is_file():
         have = {r["file"] for r in rows}

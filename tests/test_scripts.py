@@ -208,6 +208,12 @@ def test_state_table_reads_the_states_of_the_run_files(tiny_run_file, tmp_path, 
     assert mod.main([str(folder), "-o", str(tmp_path / "half"), "--upto", "0.15"]) == 0
     half = states.read_csv(tmp_path / "half" / "points.csv")[0]["strain_averaged"]
     assert whole > 0.25 and 0.12 < half <= 0.15
+    other = tmp_path / "other"                      # a second sweep directory: one table
+    (other / "points").mkdir(parents=True)
+    shutil.copyfile(folder / "points" / "a.h5", other / "points" / "b.h5")
+    assert mod.main([str(folder), str(other), "-o", str(tmp_path / "both")]) == 0
+    assert [r["file"] for r in states.read_csv(tmp_path / "both" / "points.csv")] == ["a.h5",
+                                                                                     "b.h5"]
 
 
 def test_swim_table_reads_the_windows_of_the_run_files(tiny_run_file, tmp_path, capsys):
