@@ -23,6 +23,11 @@ from activegran.analysis.selection import steady_homogeneous
 from activegran.analysis.sweep_index import join_indexes
 
 
+def _json_row(row: dict) -> dict:
+    """A row for fit.json: NaN as null."""
+    return {k: (None if isinstance(v, float) and v != v else v) for k, v in row.items()}
+
+
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("directory", nargs="+",
@@ -76,12 +81,10 @@ def main(argv=None) -> int:
         out.mkdir(parents=True, exist_ok=True)
         (out / "report.md").write_text(text)
         fit = dict(phi_t=result["phi_t"].as_dict(),
-                   volumes=[{k: (None if isinstance(v, float) and v != v else v)
-                             for k, v in r.items()} for r in result["volumes"]])
+                   volumes=[_json_row(r) for r in result["volumes"]])
         if view is not None:
-            fit["pressure_view"] = dict(a_t=view["a_t"], crossings=[
-                {k: (None if isinstance(v, float) and v != v else v) for k, v in c.items()}
-                for c in view["crossings"]])
+            fit["pressure_view"] = dict(a_t=view["a_t"],
+                                        crossings=[_json_row(c) for c in view["crossings"]])
         (out / "fit.json").write_text(json.dumps(fit, indent=1) + "\n")
         fixed_volume.figures(result, out)
     return 0

@@ -9,8 +9,7 @@ import sys
 from pathlib import Path
 
 from ..errors import one_line
-from .executors import cpu_count
-from .groups import DEFAULT_RATE, estimate, shear_steps, uneven_note
+from .groups import DEFAULT_RATE, estimate, shear_steps, uneven_note, workers_and_threads
 from .index import inspect_run_file
 from .locks import _describe, points_in_use
 from .runner import run
@@ -73,14 +72,11 @@ def _dry_run(sweep: Sweep, directory: Path, opts: SweepOptions, rate: float) -> 
         print(f"{p.id}  I={cfg.flow.inertial_number:g} A={cfg.flow.activity:g} "
               f"seed={cfg.system.seed} N={cfg.system.particles} strain={cfg.run.strain:g} "
               f"steps={shear_steps(cfg)}  {state}")
-    workers = (opts.slurm.array_parallelism if opts.executor == "slurm"
-               else opts.workers or cpu_count())
+    workers, threads = workers_and_threads(opts)
     est = estimate(dataclasses.replace(sweep, options=opts), rate, workers)
     print(f"{len(sweep.points)} points ({done} done) in {est['groups']} group(s); "
           f"{est['particle_steps']:.3g} particle-steps, about {est['seconds'] / 3600:.2f} h "
           f"at {rate:.3g} particle-steps/s")
-    threads = (opts.threads or opts.slurm.cpus_per_task if opts.executor == "slurm"
-               else opts.threads or max(1, cpu_count() // workers))
     note = uneven_note(est["plan"], threads)
     if note:
         print(f"note: {note}")

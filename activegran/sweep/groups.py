@@ -76,6 +76,17 @@ def plan_groups(points, batch: int = DEFAULT_BATCH, workers: int = 1,
     return groups
 
 
+def workers_and_threads(opts) -> tuple[int, int]:
+    """How many groups run at once and the Taichi threads of each, from the sweep options: a
+    Slurm array's parallelism and ``cpus_per_task``; locally ``workers`` (0: one a core) and
+    the cores shared among them (``threads`` overrides either)."""
+    if opts.executor == "slurm":
+        return max(1, opts.slurm.array_parallelism), opts.threads or opts.slurm.cpus_per_task
+    cores = cpu_count()
+    workers = opts.workers or cores
+    return workers, opts.threads or max(1, cores // workers)
+
+
 def uneven_note(groups, threads: int) -> str | None:
     """A note on the groups whose systems the threads cannot share evenly, or None.  A group of
     at least as many systems as threads runs ``engine.parallel = "systems"`` on the CPU (each

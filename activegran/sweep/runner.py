@@ -10,8 +10,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from ..runfile import IN_USE
-from .executors import LocalExecutor, SlurmExecutor, cpu_count
-from .groups import plan_groups, uneven_note
+from .executors import LocalExecutor, SlurmExecutor
+from .groups import plan_groups, uneven_note, workers_and_threads
 from .index import _set_aside, index_row, inspect_run_file, write_index
 from .locks import _drop, _held_after_wait, _in_use, _lock, _take, group_checkpoint
 from .spec import Point, Sweep, SweepError, SweepOptions, id_digest, stored_point_id
@@ -329,13 +329,7 @@ def _make_executor(opts: SweepOptions, directory: Path, workers: int):
 def _run_points(todo, points_dir, opts, rows, report, index, progress, out: _Output,
                 held=None, resumable=()):
     directory = points_dir.parent
-    if opts.executor == "slurm":
-        workers = max(1, opts.slurm.array_parallelism)
-        threads = opts.threads or opts.slurm.cpus_per_task
-    else:
-        cores = cpu_count()
-        workers = opts.workers or cores
-        threads = opts.threads or max(1, cores // workers)
+    workers, threads = workers_and_threads(opts)
     by_id = {p.id: p for p in todo}
     # checkpointed groups continue as they were: those adopted from earlier names, and those
     # an earlier run of the sweep left, whatever batch and workers plan now (planned anew, a
