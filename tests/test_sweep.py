@@ -451,7 +451,7 @@ def test_a_sweep_directory_of_an_earlier_activegran_resumes_without_redoing(
 
 
 def test_a_checkpointed_group_continues_whole_when_the_sweep_plans_otherwise(
-        finished, tmp_path, monkeypatch):
+        finished, tmp_path, monkeypatch, capsys):
     """A group killed after its checkpoint, then the sweep resumed with another batch (which
     plans its points one a group): the group continues from its checkpoint, whole, in its
     partial files (not started again one point a group, its work removed), and gives the
@@ -480,6 +480,23 @@ def test_a_checkpointed_group_continues_whole_when_the_sweep_plans_otherwise(
     inodes = [f.stat().st_ino for f in parts]
     monkeypatch.setattr(sweep.runner, "_make_executor", lambda *a: _InProcessExecutor())
     opts = sweep.resolve_options(s.options, workers=1, batch=1)
+    # the dry run says how far the checkpoint got, and counts only the work left
+    from activegran.checkpoint import peek
+    from activegran.sweep.groups import particle_steps
+
+    at = peek(ckpt)["strain"]
+    saved = time.strftime("%Y-%m-%d %H:%M", time.localtime(ckpt.stat().st_mtime))
+    assert sweep._dry_run(s, d, opts, 1e6) == 0
+    lines = {line.split()[0]: line for line in capsys.readouterr().out.splitlines()}
+    for p, strain in zip(pair, at):
+        assert 0.3 * p.config.run.strain < strain < p.config.run.strain
+        assert lines[p.id].endswith(f"  todo, checkpointed at strain {strain:.3g} of "
+                                    f"{p.config.run.strain:g} ({saved})")
+    left = sum(particle_steps(p.config) for p in s.points if p not in pair) + sum(
+        p.config.system.particles * sweep.groups.shear_steps(p.config)
+        * (1 - strain / p.config.run.strain) for p, strain in zip(pair, at))
+    assert lines["4"].startswith("4 points (0 done, 2 resume from checkpoints); 4 to run in "
+                                 f"3 group(s): {left:.3g} particle-steps left")
     messages = []
     report = sweep.run(s, d, options=opts, progress=False, log=messages.append)
     assert report.ok and not report.failed and len(report.completed) == 4, messages

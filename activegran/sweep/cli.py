@@ -6,13 +6,21 @@ import argparse
 import dataclasses
 import math
 import sys
+import time
 from pathlib import Path
 
 from ..errors import one_line
-from .groups import DEFAULT_RATE, estimate, shear_steps, uneven_note, workers_and_threads
+from .groups import (
+    DEFAULT_RATE,
+    done_fraction,
+    estimate,
+    shear_steps,
+    uneven_note,
+    workers_and_threads,
+)
 from .index import inspect_run_file
 from .locks import _describe, points_in_use
-from .runner import run
+from .runner import checkpoint_progress, run
 from .spec import (
     EXECUTORS,
     MAX_POINTS,
@@ -58,7 +66,8 @@ def add_sweep_parser(subparsers) -> argparse.ArgumentParser:
 def _dry_run(sweep: Sweep, directory: Path, opts: SweepOptions, rate: float) -> int:
     points_dir = directory / "points"
     busy = points_in_use(points_dir) if points_dir.is_dir() else {}
-    done = 0
+    saved = checkpoint_progress(points_dir) if points_dir.is_dir() else {}
+    done, todo, behind = 0, [], {}
     for p in sweep.points:
         final = points_dir / p.file_name
         state = "todo"
@@ -67,16 +76,32 @@ def _dry_run(sweep: Sweep, directory: Path, opts: SweepOptions, rate: float) -> 
             state = "done" if why is None else f"damaged ({why})"
         elif p.id in busy:
             state = f"in use ({_describe(busy[p.id])})"
-        done += state == "done"
         cfg = p.config
+        if state == "done":
+            done += 1
+        else:
+            todo.append(p)
+            if p.id in saved:
+                c = saved[p.id]
+                behind[p.id] = done_fraction(cfg, c["strain"], c["prep_done"])
+                at = (f"strain {c['strain']:.3g} of {cfg.run.strain:g}" if c["strain"] is not None
+                      else f"preparation step {c['prep_done']}")
+                state += (f", checkpointed at {at} "
+                          f"({time.strftime('%Y-%m-%d %H:%M', time.localtime(c['saved']))})")
         print(f"{p.id}  I={cfg.flow.inertial_number:g} A={cfg.flow.activity:g} "
               f"seed={cfg.system.seed} N={cfg.system.particles} strain={cfg.run.strain:g} "
               f"steps={shear_steps(cfg)}  {state}")
     workers, threads = workers_and_threads(opts)
-    est = estimate(dataclasses.replace(sweep, options=opts), rate, workers)
-    print(f"{len(sweep.points)} points ({done} done) in {est['groups']} group(s); "
-          f"{est['particle_steps']:.3g} particle-steps, about {est['seconds'] / 3600:.2f} h "
-          f"at {rate:.3g} particle-steps/s")
+    fixed = {}
+    for p in todo:
+        if p.id in behind:
+            fixed.setdefault(saved[p.id]["checkpoint"], []).append(p)
+    est = estimate(dataclasses.replace(sweep, points=tuple(todo), options=opts), rate, workers,
+                   done=behind, fixed=list(fixed.values()))
+    resumed = f", {len(behind)} resume from checkpoints" if behind else ""
+    print(f"{len(sweep.points)} points ({done} done{resumed}); {len(todo)} to run in "
+          f"{est['groups']} group(s): {est['particle_steps']:.3g} particle-steps left, about "
+          f"{est['seconds'] / 3600:.2f} h at {rate:.3g} particle-steps/s")
     note = uneven_note(est["plan"], threads)
     if note:
         print(f"note: {note}")

@@ -9,7 +9,7 @@ from ..config import SHARED_KEYS, SHARED_SECTIONS, Config
 from .executors import cpu_count
 from .spec import DEFAULT_BATCH, Point, Sweep
 
-DEFAULT_RATE = 4e6   # particle-steps/s of this project's 2-core machine (batched), for estimates
+DEFAULT_RATE = 1.5e7  # particle-steps/s of a sweep group of N = 1000 on 2 cores (docs/performance.md)
 COMPILE_S = 15.0     # Taichi compile + start-up per group [s], for estimates
 
 
@@ -104,11 +104,28 @@ def uneven_note(groups, threads: int) -> str | None:
             f"{threads}, or more points, uses the threads fully)")
 
 
-def estimate(sweep: Sweep, rate: float = DEFAULT_RATE, workers: int | None = None) -> dict:
-    """Work and a wall-clock guess: particle-steps / rate + compile time per group / workers."""
-    work = sum(particle_steps(p.config) for p in sweep.points)
+def done_fraction(cfg: Config, strain: float | None, prep_done: int = 0) -> float:
+    """The fraction of a point's work (:func:`particle_steps`) behind it: ``prep_done``
+    preparation steps, or with ``strain`` (the shear begun) the whole preparation and that
+    strain of ``run.strain``."""
+    prep, shear = preparation_steps(cfg), shear_steps(cfg)
+    steps = (prep + shear * min(max(strain, 0.0) / cfg.run.strain, 1.0) if strain is not None
+             else min(prep_done, prep))
+    return steps / (prep + shear)
+
+
+def estimate(sweep: Sweep, rate: float = DEFAULT_RATE, workers: int | None = None,
+             done=None, fixed=()) -> dict:
+    """Work and a wall-clock guess: particle-steps / rate + compile time per group / workers.
+    ``done``: ``{point id: fraction of its work already done}`` (a checkpoint's), left out;
+    ``fixed``: groups that run as they are (checkpointed ones resume whole), the other
+    points planned into groups as a run would."""
+    done = done or {}
+    work = sum(particle_steps(p.config) * (1.0 - done.get(p.id, 0.0)) for p in sweep.points)
     w = workers or sweep.options.workers or cpu_count()
-    groups = plan_groups(sweep.points, sweep.options.batch, w)
+    taken = {p.id for g in fixed for p in g}
+    groups = [list(g) for g in fixed] + plan_groups(
+        [p for p in sweep.points if p.id not in taken], sweep.options.batch, w)
     seconds = work / rate + COMPILE_S * len(groups) / w
     return dict(points=len(sweep.points), groups=len(groups), particle_steps=work,
                 seconds=seconds, plan=groups)

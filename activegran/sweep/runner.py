@@ -320,6 +320,29 @@ def _checkpointed(points_dir: Path, todo: set[str], held=None) -> list[list[str]
     return groups
 
 
+def checkpoint_progress(points_dir: Path) -> dict[str, dict]:
+    """How far each point of the group checkpoints in ``points_dir`` got (a group running, or
+    stopped and resumable): ``{point id: {"strain": its strain, None before the shear,
+    "prep_done": preparation steps, "saved": the checkpoint's mtime, "checkpoint": its
+    name}}``.  Unreadable checkpoints, and configs this activegran cannot read, are skipped."""
+    from .. import config as cfgmod
+    from ..checkpoint import peek, stored_configs
+
+    progress = {}
+    for ckpt in sorted(Path(points_dir).glob("group-*.ckpt")):
+        host, texts = peek(ckpt), stored_configs(ckpt)
+        if host is None or not texts or len(host.get("strain", ())) != len(texts):
+            continue
+        saved = ckpt.stat().st_mtime
+        for text, strain in zip(texts, host["strain"]):
+            pid = stored_point_id(text, cfgmod.MODEL_VERSION)
+            if pid is not None:
+                progress[pid] = dict(strain=float(strain) if host["started"] else None,
+                                     prep_done=int(host["prep_done"]), saved=saved,
+                                     checkpoint=ckpt.name)
+    return progress
+
+
 def _make_executor(opts: SweepOptions, directory: Path, workers: int):
     if opts.executor == "slurm":
         return SlurmExecutor(directory / "slurm", opts.slurm, job_name=f"ag-{directory.name}")
