@@ -659,3 +659,23 @@ def test_a_point_left_out_on_request_is_listed_and_not_fitted(tmp_path):
                                               "--leave-out", f"p{bad:03d}"])
     assert analyze_main(args) == 0
     assert "left out on request" in (tmp_path / "r4" / "report.md").read_text()
+
+
+def test_homogeneous_only_re_averages_the_rows_with_run_files(tiny_run_file):
+    """--homogeneous-only: a row whose run file is readable takes that file's summary over its
+    homogeneous samples (numbers and notes, also into a note column that every index row left
+    empty, so that it was read as NaN numbers: two joined sweeps' indexes), a row without one
+    keeps its values."""
+    from activegran.analysis.report import homogeneous_only
+    from activegran.analysis.selection import run_summary
+
+    table = {"activity": np.array([0.5, 0.5]), "mu": np.array([99.0, 7.0]),
+             "samples": np.array([1, 2]), "angle_ev_note": np.full(2, np.nan),
+             "file": np.array([tiny_run_file.name, "missing.h5"])}
+    out = homogeneous_only(table, tiny_run_file.parent)
+    want = run_summary(tiny_run_file, homogeneous_only=True)
+    assert out["mu"][0] == want["mu"] and out["mu"][1] == 7.0
+    assert out["samples"].tolist() == [want["samples"], 2]
+    assert out["angle_ev_note"].tolist() == [want["angle_ev_note"], ""]
+    assert out["strain_kept"][0] == want["strain_kept"] and np.isnan(out["strain_kept"][1])
+    assert table["mu"][0] == 99.0   # the index given is left as it was

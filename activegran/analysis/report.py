@@ -375,11 +375,29 @@ def homogeneous_only(table: dict, base: Path) -> dict:
         except (RunFileError, OSError, KeyError, ValueError):
             continue
         for key, v in s.items():
-            if key in table and np.ndim(v) == 0 and table[key].dtype.kind == "f":
-                table[key][k] = float(v)
+            if key in table and np.ndim(v) == 0:
+                _set_cell(table, key, k, v)
         table["strain_kept"][k] = s.get("strain_kept", np.nan)
         table["homogeneous"][k] = float(s.get("strain_kept", 0.0) > 0)
     return table
+
+
+def _set_cell(table: dict, key: str, k: int, v):
+    """``table[key][k] = v``: a number into a numeric column (a whole one into an integer
+    column); a text (a note) into a text column, widened for it, or into a column read as
+    numbers because all its cells were empty (all NaN), which becomes text ("" where empty)."""
+    col = table[key]
+    if not isinstance(v, str):
+        if col.dtype.kind == "f":
+            col[k] = float(v)
+        elif col.dtype.kind in "iu" and float(v).is_integer():
+            col[k] = int(v)
+        return
+    if col.dtype.kind == "f" and not np.isnan(col).all():
+        return
+    cells = ["" if isinstance(x, float) and np.isnan(x) else str(x) for x in col.tolist()]
+    cells[k] = v
+    table[key] = np.array(cells, dtype=str)
 
 
 def leave_out(table: dict, ids, reason: str = "left out on request (--leave-out)") -> dict:
