@@ -679,3 +679,31 @@ def test_homogeneous_only_re_averages_the_rows_with_run_files(tiny_run_file):
     assert out["angle_ev_note"].tolist() == [want["angle_ev_note"], ""]
     assert out["strain_kept"][0] == want["strain_kept"] and np.isnan(out["strain_kept"][1])
     assert table["mu"][0] == 99.0   # the index given is left as it was
+
+
+def test_since_re_averages_each_point_from_a_later_strain(tiny_run_file, tmp_path):
+    """--since S: each point with a run file averaged from strain S on, as a run with that
+    transient would have been (its samples from S, its strain averaged from S), noted in
+    averaged_since and in the report's warnings; a negative S is a one-line error."""
+    import argparse
+
+    from activegran import io
+    from activegran.analysis.cli import AnalyzeError, add_analyze_parser, analyze_main
+    from activegran.analysis.report import reread
+    from activegran.analysis.selection import run_summary
+
+    strain = io.read_observables(tiny_run_file)["strain"][1]
+    whole, late = run_summary(tiny_run_file), run_summary(tiny_run_file, since=0.15)
+    assert late["samples"] == int(np.sum(strain >= 0.15)) < whole["samples"]
+    assert late["strain_averaged"] == pytest.approx(strain[-1] - 0.15)
+    assert late["mu"] != whole["mu"]
+    table = {"activity": np.array([0.5, 0.5]), "mu": np.array([99.0, 7.0]),
+             "file": np.array([tiny_run_file.name, "missing.h5"])}
+    out = reread(table, tiny_run_file.parent, since=0.15)
+    assert out["mu"].tolist() == [late["mu"], 7.0]
+    assert out["averaged_since"][0] == 0.15 and np.isnan(out["averaged_since"][1])
+    sub = argparse.ArgumentParser().add_subparsers(dest="command")
+    add_analyze_parser(sub)
+    args = sub.choices["analyze"].parse_args([str(tmp_path), "--since", "-1"])
+    with pytest.raises(AnalyzeError, match="--since must be a strain >= 0, got -1"):
+        analyze_main(args)

@@ -7,6 +7,7 @@ and writes the fits, figures and ``report.md`` (:func:`activegran.analysis.analy
 from __future__ import annotations
 
 import argparse
+import math
 from pathlib import Path
 
 
@@ -32,6 +33,10 @@ def add_analyze_parser(subparsers) -> argparse.ArgumentParser:
     p.add_argument("--homogeneous-only", action="store_true",
                    help="average each point over its homogeneous samples only (its run file: "
                         "the banded episodes left out), with the strain kept (strain_kept)")
+    p.add_argument("--since", type=float, metavar="STRAIN",
+                   help="average each point from this strain on (its run file: a longer "
+                        "transient, e.g. for a point whose verdict says its first part drifts); "
+                        "noted as averaged_since")
     return p
 
 
@@ -39,6 +44,9 @@ def analyze_main(args) -> int:
     """Write the report of the sweep(s) the parsed arguments name; a missing index:
     :class:`AnalyzeError` (a ValueError: the CLI prints it in one line)."""
     sources = [args.directory] if isinstance(args.directory, str) else list(args.directory)
+    since = getattr(args, "since", None)
+    if since is not None and not 0 <= since < math.inf:
+        raise AnalyzeError(f"--since must be a strain >= 0, got {since}")
     if len(sources) > 1 and not args.output:
         raise AnalyzeError("several sweeps need the report's directory: add -o REPORT_DIR")
     csv_paths = []
@@ -57,7 +65,8 @@ def analyze_main(args) -> int:
 
     rep = analyze(csv_paths[0] if len(csv_paths) == 1 else csv_paths, out,
                   homogeneous=getattr(args, "homogeneous_only", False),
-                  leave=tuple(getattr(args, "leave_out", ())))
+                  leave=tuple(getattr(args, "leave_out", ())),
+                  since=since)
     print(f"activegran analyze: {len(rep.files)} files in {rep.out_dir} "
           f"(see {Path(rep.out_dir) / 'report.md'})")
     return 0

@@ -41,6 +41,20 @@ def _parameters(table, rheo, rig, newt, qs, nsd, iso, cv, lim, nsd_ck) -> dict:
     short = int(np.sum(strain < MIN_STRAIN))
     if short:
         warnings.append(f"{short} point(s) averaged over a strain < {MIN_STRAIN:g} (docs/model.md 6)")
+    n = len(strain)
+    kept = column(table, "strain_kept") if "strain_kept" in table else np.full(n, np.nan)
+    if np.isfinite(kept).any():
+        k = kept[np.isfinite(kept)]
+        warnings.append(f"{k.size} of the {n} fitted point(s) averaged over their homogeneous "
+                        "samples only "
+                        f"(--homogeneous-only; {k.min():.3g} to {k.max():.3g} of strain kept), "
+                        "the others as their index has them (no run file read)")
+    since = column(table, "averaged_since") if "averaged_since" in table else np.full(n, np.nan)
+    if np.isfinite(since).any():
+        warnings.append(f"{int(np.isfinite(since).sum())} of the {n} fitted point(s) averaged "
+                        "from strain "
+                        f"{np.nanmax(since):g} on (--since), the others over their own windows "
+                        "(no run file read)")
     newt_by_a = {float(a): (f, g) for a, f, g in
                  zip(newt.activity, newt.fixed_slope_fits, newt.free_slope_fits, strict=True)}
     if not all(c in table for c in ORIENTATION_COLUMNS):

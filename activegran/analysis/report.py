@@ -359,27 +359,42 @@ def _readings_markdown(p: dict) -> list[str]:
     return lines + [""]
 
 
-def homogeneous_only(table: dict, base: Path) -> dict:
-    """The index with each point re-averaged over its homogeneous samples (its run file,
-    column ``file`` relative to ``base``, :func:`run_summary`); adds ``strain_kept``. Rows
-    whose file cannot be read keep their values (``strain_kept`` NaN)."""
+def reread(table: dict, base: Path, homogeneous: bool = False,
+           since: float | None = None) -> dict:
+    """The index with each point re-averaged from its run file (column ``file``, relative to
+    ``base``; :func:`run_summary`): over its homogeneous samples only (``homogeneous``; adds
+    ``strain_kept``, and the point counts as homogeneous when any strain is kept) and/or from
+    the strain ``since`` on (a longer transient; adds ``averaged_since``).  Rows whose file
+    cannot be read keep their values (``strain_kept``, ``averaged_since`` NaN)."""
     from activegran.io import RunFileError
 
     table = {k: np.array(v, copy=True) for k, v in table.items()}
     n = len(table["activity"])
-    table["strain_kept"] = np.full(n, np.nan)
-    table.setdefault("homogeneous", np.full(n, np.nan))
+    added = (["strain_kept"] if homogeneous else []) + (["averaged_since"] if since is not None
+                                                        else [])
+    for key in added:
+        table[key] = np.full(n, np.nan)
+    if homogeneous:
+        table.setdefault("homogeneous", np.full(n, np.nan))
     for k, name in enumerate(table.get("file", [])):
         try:
-            s = run_summary(base / str(name), homogeneous_only=True)
+            s = run_summary(base / str(name), homogeneous_only=homogeneous, since=since)
         except (RunFileError, OSError, KeyError, ValueError):
             continue
         for key, v in s.items():
             if key in table and np.ndim(v) == 0:
                 _set_cell(table, key, k, v)
-        table["strain_kept"][k] = s.get("strain_kept", np.nan)
-        table["homogeneous"][k] = float(s.get("strain_kept", 0.0) > 0)
+        if homogeneous:
+            table["strain_kept"][k] = s.get("strain_kept", np.nan)
+            table["homogeneous"][k] = float(s.get("strain_kept", 0.0) > 0)
+        if since is not None:
+            table["averaged_since"][k] = float(since)
     return table
+
+
+def homogeneous_only(table: dict, base: Path) -> dict:
+    """:func:`reread` over each point's homogeneous samples only."""
+    return reread(table, base, homogeneous=True)
 
 
 def _set_cell(table: dict, key: str, k: int, v):
@@ -416,12 +431,14 @@ def leave_out(table: dict, ids, reason: str = "left out on request (--leave-out)
 
 
 def analyze(index_path, out_dir, homogeneous: bool = False, leave: tuple = (),
-            **analyses) -> Report:
+            since: float | None = None, **analyses) -> Report:
     """CLI entry point: ``activegran analyze DIR [DIR ...] -o REPORT_DIR``.
 
     ``index_path`` is the sweep directory (holding ``index.csv``), the CSV itself, or a list of
     them read as one index (:func:`join_indexes`); ``leave``: point ids left out of the fits
-    (:func:`leave_out`); ``analyses`` are passed on to
+    (:func:`leave_out`); ``homogeneous``, ``since``: each point re-averaged from its run file
+    over its homogeneous samples, from that strain on (:func:`reread`); ``analyses`` are
+    passed on to
     :func:`make_report`. The run files the index names (column ``file``, relative to the
     index's folder) give the velocity correlations.
     """
@@ -433,8 +450,8 @@ def analyze(index_path, out_dir, homogeneous: bool = False, leave: tuple = (),
         table, base = load_index(index_path), index_csv(index_path).parent
     if leave:
         table = leave_out(table, leave)
-    if homogeneous:
-        table = homogeneous_only(table, base)
+    if homogeneous or since is not None:
+        table = reread(table, base, homogeneous, since)
     if "correlations" not in analyses:
         analyses["correlations"] = correlation.sweep_correlations(table, base)
     return make_report(table, out_dir, **analyses)

@@ -79,18 +79,23 @@ def steady_homogeneous(table: Table) -> Selection:
     return Selection(keep=keep, reasons=tuple(reasons), unchecked=unchecked)
 
 
-def run_summary(path, homogeneous_only: bool = False, upto: float | None = None) -> dict:
+def run_summary(path, homogeneous_only: bool = False, upto: float | None = None,
+                since: float | None = None) -> dict:
     """The summary of a run file recomputed from its samples (the observables it stored) by
     :func:`activegran.observables.steady_state`; ``homogeneous_only``: averaged over the samples
     outside its banded episodes, with ``strain_kept``; ``upto``: of its samples up to that
     strain only, which is the summary a run of that strain would have written (the same
-    trajectory up to there), without ``steps``."""
+    trajectory up to there), without ``steps``; ``since``: the averaging window from that
+    strain on (``run.transient_strain`` read as ``since``: what a run with that longer
+    transient would have written)."""
     from activegran import config, io
     from activegran.observables import steady_state
     from activegran.operations import Track
 
     obs = io.read_observables(path)
     cfg = config.from_dict(tomllib.loads(io.read_config_text(path)))
+    if since is not None:
+        cfg = cfg.replace(run__transient_strain=float(since))
     strain = obs["strain"][1]
     rows = len(strain)
     scalars = [k for k, (_, v) in obs.items() if np.ndim(v) == 1 and len(v) == rows]
