@@ -289,20 +289,14 @@ def load_simulation(cls, path, threads=None):
     return sim
 
 
-def restore_simulation(sim, state: dict):
-    """Put the host side of :func:`simulation_state` back into ``sim`` (whose engine has
-    been restored already)."""
+def stored_tracks(state: dict, configs) -> list:
+    """The :class:`~activegran.operations.Track` of each system of a checkpoint's ``state``
+    (:func:`read`): its schedule, samples, histograms and swim windows so far."""
     from .operations import Track
     from .swim import SwimWindows, for_run
 
-    h = state["host"]
-    sim.prepared, sim.started = bool(h["prepared"]), bool(h["started"])
-    sim.step_count, sim.preparation_steps_done = int(h["step_count"]), int(h["prep_done"])
-    sim.failures = {int(b): m for b, m in h["failures"].items()}
-    if h["preparation_result"] is not None:
-        sim.preparation_result = {k: np.array(v) for k, v in h["preparation_result"].items()}
-    sim.tracks = []
-    for cfg, meta, arr in zip(sim.configs, h["tracks"], state["tracks"]):
+    tracks = []
+    for cfg, meta, arr in zip(configs, state["host"]["tracks"], state["tracks"]):
         t = Track(total_steps=meta["total_steps"], obs_every=meta["obs_every"],
                   frame_every=meta["frame_every"], kymo_every=meta["kymo_every"],
                   last_acc_steps=meta["last_acc_steps"], done=meta["done"],
@@ -314,7 +308,58 @@ def restore_simulation(sim, state: dict):
         kept = {k[5:]: v for k, v in arr.items() if k.startswith("swim_")}
         # a checkpoint from before the windows: they start afresh at the resume
         t.swim = SwimWindows.from_state(kept) if kept else for_run(cfg.run)
-        sim.tracks.append(t)
+        tracks.append(t)
+    return tracks
+
+
+def describe_checkpoint(path) -> str:
+    """A checkpoint's systems so far, a line each: where each stands and, from its samples
+    after the transient, the summary a run stopped there would have (``mu``, ``phi``,
+    ``delta_Z`` and the verdicts; docs/model.md 6)."""
+    import tomllib
+
+    from .config import from_dict
+    from .observables import steady_state
+
+    state = read(path)
+    try:
+        configs = [from_dict(tomllib.loads(t)) for t in state["configs"]]
+    except ValueError as exc:  # TOMLDecodeError or ConfigError
+        raise RunFileError(f"{path}: its config is not valid here ({exc})") from None
+    host = state["host"]
+    lines = [f"{path}: checkpoint of {len(configs)} system(s), "
+             + (f"shear step {host['step_count']}" if host["started"]
+                else f"preparation step {host['prep_done']}")]
+    for b, (cfg, track) in enumerate(zip(configs, stored_tracks(state, configs))):
+        head = (f"  system {b} (I={cfg.flow.inertial_number:g} A={cfg.flow.activity:g} "
+                f"seed={cfg.system.seed} N={cfg.system.particles}): ")
+        if str(b) in host["failures"]:
+            lines.append(head + f"failed ({host['failures'][str(b)]})")
+            continue
+        if not host["started"]:
+            lines.append(head + "preparing")
+            continue
+        at = f"strain {host['strain'][b]:.3g} of {cfg.run.strain:g}"
+        if not any(x["strain"] >= cfg.run.transient_strain for x in track.samples):
+            lines.append(head + f"{at}, still in its transient")
+            continue
+        s = steady_state(cfg, track)
+        lines.append(head + f"{at}; so far mu = {s['mu']:.4g} ± {s['mu_err']:.2g}, phi = "
+                     f"{s['phi']:.4g} ± {s['phi_err']:.2g}, delta_Z = {s['delta_z']:.3g}; "
+                     + steadiness.verdict_text(s))
+    return "\n".join(lines)
+
+
+def restore_simulation(sim, state: dict):
+    """Put the host side of :func:`simulation_state` back into ``sim`` (whose engine has
+    been restored already)."""
+    h = state["host"]
+    sim.prepared, sim.started = bool(h["prepared"]), bool(h["started"])
+    sim.step_count, sim.preparation_steps_done = int(h["step_count"]), int(h["prep_done"])
+    sim.failures = {int(b): m for b, m in h["failures"].items()}
+    if h["preparation_result"] is not None:
+        sim.preparation_result = {k: np.array(v) for k, v in h["preparation_result"].items()}
+    sim.tracks = stored_tracks(state, sim.configs)
     sim.outputs = list(state["outputs"])
     sim.resume_rows = [r or {} for r in h["rows"]]
 

@@ -467,8 +467,8 @@ def test_a_checkpointed_group_continues_whole_when_the_sweep_plans_otherwise(
     parts = [points / f"{p.file_name}.part" for p in pair]
     ckpt = sweep.group_checkpoint(points, [p.id for p in pair])
 
-    def stop(sim, step):   # as SIGTERM does, after a third of the shear
-        if step > 0.3 * sim.make_tracks()[0].total_steps:
+    def stop(sim, step):   # as SIGTERM does, after 70 % of the shear (past its transient)
+        if step > 0.7 * sim.make_tracks()[0].total_steps:
             sim.save_checkpoint(ckpt)
             raise Interrupted("stopped")
 
@@ -489,7 +489,7 @@ def test_a_checkpointed_group_continues_whole_when_the_sweep_plans_otherwise(
     assert sweep._dry_run(s, d, opts, 1e6) == 0
     lines = {line.split()[0]: line for line in capsys.readouterr().out.splitlines()}
     for p, strain in zip(pair, at):
-        assert 0.3 * p.config.run.strain < strain < p.config.run.strain
+        assert 0.7 * p.config.run.strain < strain < p.config.run.strain
         assert lines[p.id].endswith(f"  todo, checkpointed at strain {strain:.3g} of "
                                     f"{p.config.run.strain:g} ({saved})")
     left = sum(particle_steps(p.config) for p in s.points if p not in pair) + sum(
@@ -497,6 +497,11 @@ def test_a_checkpointed_group_continues_whole_when_the_sweep_plans_otherwise(
         * (1 - strain / p.config.run.strain) for p, strain in zip(pair, at))
     assert lines["4"].startswith("4 points (0 done, 2 resume from checkpoints); 4 to run in "
                                  f"3 group(s): {left:.3g} particle-steps left")
+    # activegran info on the group's checkpoint: each system's summary so far
+    from activegran.cli import main as cli_main
+
+    assert cli_main(["info", str(ckpt)]) == 0
+    described = capsys.readouterr().out
     messages = []
     report = sweep.run(s, d, options=opts, progress=False, log=messages.append)
     assert report.ok and not report.failed and len(report.completed) == 4, messages
@@ -504,6 +509,16 @@ def test_a_checkpointed_group_continues_whole_when_the_sweep_plans_otherwise(
     assert [(points / p.file_name).stat().st_ino for p in pair] == inodes   # continued
     assert leftovers(d) == []
     assert rows_by_id(d) == rows_by_id(finished["dir"])
+    # what info said of the checkpoint is the summary of each finished run's first part
+    from activegran.analysis.selection import run_summary
+
+    assert described.startswith(f"{ckpt}: checkpoint of 2 system(s), shear step ")
+    for b, (p, strain) in enumerate(zip(pair, at)):
+        want = run_summary(points / p.file_name, upto=strain)
+        assert (f"  system {b} (I=0.2 A={p.config.flow.activity:g} seed={p.config.system.seed} "
+                f"N={p.config.system.particles}): strain {strain:.3g} of "
+                f"{p.config.run.strain:g}; so far mu = {want['mu']:.4g} ± {want['mu_err']:.2g}, "
+                f"phi = {want['phi']:.4g}") in described, described
 
 
 def test_a_group_the_threads_cannot_share_evenly_is_named(tmp_path, capsys):
