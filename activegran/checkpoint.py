@@ -319,13 +319,23 @@ def describe_checkpoint(path) -> str:
     import tomllib
 
     from .config import from_dict
-    from .observables import steady_state
 
     state = read(path)
     try:
         configs = [from_dict(tomllib.loads(t)) for t in state["configs"]]
     except ValueError as exc:  # TOMLDecodeError or ConfigError
         raise RunFileError(f"{path}: its config is not valid here ({exc})") from None
+    try:
+        return _describe_systems(path, state, configs)
+    except (KeyError, ValueError, TypeError, IndexError) as exc:
+        raise RunFileError(f"{path}: its samples are not readable ({type(exc).__name__}: "
+                           f"{exc}); resume it to go on") from None
+
+
+def _describe_systems(path, state: dict, configs) -> str:
+    """The lines of :func:`describe_checkpoint` from a checkpoint's state and configs."""
+    from .observables import steady_state
+
     host = state["host"]
     lines = [f"{path}: checkpoint of {len(configs)} system(s), "
              + (f"shear step {host['step_count']}" if host["started"]

@@ -89,8 +89,8 @@ def _parser() -> argparse.ArgumentParser:
 
     i = sub.add_parser("info", help="one line about a run file (a checkpoint: a line a system, "
                                     "its summary so far)")
-    i.add_argument("run_file", help="run file (.h5), or a checkpoint (.ckpt, e.g. a sweep's "
-                                    "points/group-*.ckpt)")
+    i.add_argument("run_file", nargs="+", help="run file (.h5), or a checkpoint (.ckpt, e.g. "
+                                               "a sweep's points/group-*.ckpt); several: each")
 
     c = sub.add_parser("config", help="print every config key with default and range")
     c.add_argument("config", nargs="?", help="print this file's effective config instead")
@@ -203,10 +203,11 @@ def format_summary(s: dict, path, sim=None, note: str | None = None) -> str:
 def _info(args) -> int:
     from .checkpoint import describe, describe_checkpoint, peek
 
-    if peek(args.run_file) is not None:   # a checkpoint (of a run or of a sweep's group)
-        print(describe_checkpoint(args.run_file))
-    else:
-        print(describe(args.run_file))
+    for path in args.run_file:
+        if peek(path) is not None:   # a checkpoint (of a run or of a sweep's group)
+            print(describe_checkpoint(path))
+        else:
+            print(describe(path))
     return 0
 
 

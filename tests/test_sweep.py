@@ -502,6 +502,15 @@ def test_a_checkpointed_group_continues_whole_when_the_sweep_plans_otherwise(
 
     assert cli_main(["info", str(ckpt)]) == 0
     described = capsys.readouterr().out
+    import h5py
+
+    broken = tmp_path / "broken.ckpt"   # its samples gone: one line, nothing else touched
+    shutil.copy(ckpt, broken)
+    with h5py.File(broken, "r+") as f:
+        del f["tracks/0/samples"]
+    assert cli_main(["info", str(broken)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "\n" not in err and f"{broken}: its samples are not readable" in err
     messages = []
     report = sweep.run(s, d, options=opts, progress=False, log=messages.append)
     assert report.ok and not report.failed and len(report.completed) == 4, messages
