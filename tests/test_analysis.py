@@ -666,13 +666,13 @@ def test_homogeneous_only_re_averages_the_rows_with_run_files(tiny_run_file):
     homogeneous samples (numbers and notes, also into a note column that every index row left
     empty, so that it was read as NaN numbers: two joined sweeps' indexes), a row without one
     keeps its values."""
-    from activegran.analysis.report import homogeneous_only
+    from activegran.analysis.report import reread
     from activegran.analysis.selection import run_summary
 
     table = {"activity": np.array([0.5, 0.5]), "mu": np.array([99.0, 7.0]),
              "samples": np.array([1, 2]), "angle_ev_note": np.full(2, np.nan),
              "file": np.array([tiny_run_file.name, "missing.h5"])}
-    out = homogeneous_only(table, tiny_run_file.parent)
+    out = reread(table, tiny_run_file.parent, homogeneous=True)
     want = run_summary(tiny_run_file, homogeneous_only=True)
     assert out["mu"][0] == want["mu"] and out["mu"][1] == 7.0
     assert out["samples"].tolist() == [want["samples"], 2]

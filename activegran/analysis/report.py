@@ -392,11 +392,6 @@ def reread(table: dict, base: Path, homogeneous: bool = False,
     return table
 
 
-def homogeneous_only(table: dict, base: Path) -> dict:
-    """:func:`reread` over each point's homogeneous samples only."""
-    return reread(table, base, homogeneous=True)
-
-
 def _set_cell(table: dict, key: str, k: int, v):
     """``table[key][k] = v``: a number into a numeric column (a whole one into an integer
     column); a text (a note) into a text column, widened for it, or into a column read as
