@@ -3,6 +3,7 @@
     activegran sweep scripts/sweeps/steady_homogeneous.toml runs/steady
     python scripts/state_table.py runs/steady -o media/steady_homogeneous [--keep-earlier]
     python scripts/state_table.py runs/steady --upto 42     # each run's first strain of 42
+    python scripts/state_table.py runs/transition --since 12   # each run from strain 12 on
     python scripts/state_table.py runs/steady runs/transition   # several sweeps, one table
 
 Reads every finished run file ``DIR/points/*.h5`` (:func:`activegran.analysis.states.
@@ -33,14 +34,19 @@ def main(argv=None) -> int:
     p.add_argument("--upto", type=float, metavar="STRAIN",
                    help="read each run up to this strain only: the states a run that long "
                         "would have had (the same trajectory), e.g. a campaign's shorter window")
+    p.add_argument("--since", type=float, metavar="STRAIN",
+                   help="read each run from this strain on (a longer transient)")
     args = p.parse_args(argv)
+    if args.since is not None and not args.since >= 0:
+        print(f"state_table: --since must be a strain >= 0, got {args.since}", file=sys.stderr)
+        return 2
     rows, skipped = [], []
     for directory in args.directory:
         if not Path(directory, "points").is_dir():
             print(f"state_table: {directory} has no points/ folder: give a sweep directory",
                   file=sys.stderr)
             return 1
-        found, missed = states.sweep_states(directory, args.upto)
+        found, missed = states.sweep_states(directory, args.upto, args.since)
         rows, skipped = rows + found, skipped + missed
     rows.sort(key=states.row_order)
     earlier = Path(args.output or "", "points.csv")

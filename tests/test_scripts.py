@@ -208,6 +208,11 @@ def test_state_table_reads_the_states_of_the_run_files(tiny_run_file, tmp_path, 
     assert mod.main([str(folder), "-o", str(tmp_path / "half"), "--upto", "0.15"]) == 0
     half = states.read_csv(tmp_path / "half" / "points.csv")[0]["strain_averaged"]
     assert whole > 0.25 and 0.12 < half <= 0.15
+    # --since: from that strain on, as a run with that transient
+    assert mod.main([str(folder), "-o", str(tmp_path / "late"), "--since", "0.15"]) == 0
+    late = states.read_csv(tmp_path / "late" / "points.csv")[0]["strain_averaged"]
+    assert late == pytest.approx(whole - 0.15, abs=1e-6)
+    assert mod.main([str(folder), "--since", "-1"]) == 2
     other = tmp_path / "other"                      # a second sweep directory: one table
     (other / "points").mkdir(parents=True)
     shutil.copyfile(folder / "points" / "a.h5", other / "points" / "b.h5")

@@ -37,16 +37,16 @@ def states(strain, series: dict) -> dict:
     return out
 
 
-def run_states(path, upto: float | None = None) -> dict:
-    """:func:`states` of a finished run file, after its transient (and up to the strain
-    ``upto``: what a run that long recorded), with its N, I, A, seed and the strain averaged
-    over."""
+def run_states(path, upto: float | None = None, since: float | None = None) -> dict:
+    """:func:`states` of a finished run file, after its transient (or from the strain
+    ``since``: a longer transient) and up to the strain ``upto`` (what a run that long
+    recorded), with its N, I, A, seed and the strain averaged over."""
     from activegran import config, io
 
     cfg = config.from_dict(tomllib.loads(io.read_config_text(path)))   # defaults filled in
     obs = io.read_observables(path)
     strain = obs["strain"][1]
-    start = cfg.run.transient_strain
+    start = cfg.run.transient_strain if since is None else float(since)
     keep = (strain >= start) & (strain <= (np.inf if upto is None else upto * (1 + 1e-9)))
     series = {k: obs[k][1][keep] for k in ("banded", "gas_fraction", *QUANTITIES)}
     row = dict(file=Path(path).name, particles=cfg.system.particles,
@@ -65,10 +65,11 @@ COLUMNS = ("particles", "inertial_number", "activity", "seed", "strain_averaged"
            "stationary_note", "homogeneous_note", "file")
 
 
-def sweep_states(directory, upto: float | None = None) -> tuple[list[dict], list[str]]:
-    """:func:`run_states` of every finished run file ``DIR/points/*.h5`` (up to the strain
-    ``upto``); and the files skipped (unfinished, unreadable or without homogeneity
-    observables), with why."""
+def sweep_states(directory, upto: float | None = None,
+                 since: float | None = None) -> tuple[list[dict], list[str]]:
+    """:func:`run_states` of every finished run file ``DIR/points/*.h5`` (from the strain
+    ``since``, up to ``upto``); and the files skipped (unfinished, unreadable or without
+    homogeneity observables), with why."""
     from activegran import io
 
     rows, skipped = [], []
@@ -78,7 +79,7 @@ def sweep_states(directory, upto: float | None = None) -> tuple[list[dict], list
                 if str(f.attrs.get("status", "")) != "complete":
                     skipped.append(f"{path.name}: not complete")
                     continue
-            rows.append(run_states(path, upto))
+            rows.append(run_states(path, upto, since))
         except (io.RunFileError, KeyError, ValueError, OSError) as exc:
             skipped.append(f"{path.name}: {' '.join(str(exc).split())}")
     rows.sort(key=row_order)
