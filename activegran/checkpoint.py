@@ -332,6 +332,19 @@ def describe_checkpoint(path) -> str:
                            f"{exc}); resume it to go on") from None
 
 
+def _point_label(cfg) -> str:
+    """``I=.. A=..`` of a pressure-controlled system; a constant-volume one (barostat off) is
+    named by its area fraction and ``Gamma = I / sqrt(A)`` as well."""
+    label = f"I={cfg.flow.inertial_number:g} A={cfg.flow.activity:g}"
+    if cfg.barostat.enabled:
+        return label
+    from .units import gamma_number
+
+    phi = cfg.barostat.area_fraction
+    return (f"{f'phi={phi:g}' if phi > 0 else 'phi as prepared'} "
+            f"Gamma={gamma_number(cfg.flow.inertial_number, cfg.flow.activity):g}, {label}")
+
+
 def _describe_systems(path, state: dict, configs) -> str:
     """The lines of :func:`describe_checkpoint` from a checkpoint's state and configs."""
     from .observables import steady_state
@@ -341,8 +354,7 @@ def _describe_systems(path, state: dict, configs) -> str:
              + (f"shear step {host['step_count']}" if host["started"]
                 else f"preparation step {host['prep_done']}")]
     for b, (cfg, track) in enumerate(zip(configs, stored_tracks(state, configs))):
-        head = (f"  system {b} (I={cfg.flow.inertial_number:g} A={cfg.flow.activity:g} "
-                f"seed={cfg.system.seed} N={cfg.system.particles}): ")
+        head = f"  system {b} ({_point_label(cfg)} seed={cfg.system.seed} N={cfg.system.particles}): "
         if str(b) in host["failures"]:
             lines.append(head + f"failed ({host['failures'][str(b)]})")
             continue

@@ -279,3 +279,16 @@ def test_an_operation_of_ones_own_is_appended_again_after_a_resume(tmp_path):
     assert after and after[0] == (stopped // 7 + 1) * 7
     assert any(isinstance(op, Sampler) for op in resumed.operations[0])
     assert len(resumed.tracks[0].samples) > len(sim.tracks[0].samples)
+
+
+def test_info_names_a_constant_volume_system_by_its_area_fraction_and_gamma():
+    """``activegran info`` on a checkpoint: a pressure-controlled system is ``I=.. A=..``, a
+    constant-volume one (barostat off) also its area fraction and ``Gamma = I / sqrt(A)``."""
+    from activegran.config import from_dict
+
+    cfg = from_dict({"flow": {"inertial_number": 0.01, "activity": 0.25}})
+    assert checkpoint._point_label(cfg) == "I=0.01 A=0.25"
+    fixed = cfg.replace(barostat__enabled=False, barostat__area_fraction=0.78)
+    assert checkpoint._point_label(fixed) == "phi=0.78 Gamma=0.02, I=0.01 A=0.25"
+    assert checkpoint._point_label(fixed.replace(barostat__area_fraction=0.0)).startswith(
+        "phi as prepared Gamma=0.02,")
