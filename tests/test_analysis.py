@@ -446,6 +446,25 @@ def test_make_report_writes_every_file(tmp_path):
     assert "A_t" in md and "±" in md
 
 
+def test_a_t_cross_check_on_mu_at_the_smallest_i_keeps_activities_the_mu_fits_lose(tmp_path):
+    """Two activities on the fall kept at the smallest I only (as a point that is steady and
+    homogeneous there but not at the larger I): the mu(I) fits, which need three I, lose them,
+    the hinge on mu at the smallest I keeps them and finds A_t there (mu(I) - mu_c at I =
+    3e-4 is 0.003: a bias well under the tolerance)."""
+    table = synthetic_index(np.random.default_rng(12))
+    i_min = table["inertial_number"].min()
+    keep = ~(np.isin(np.round(table["activity"], 6), [0.3, 0.4]) & (table["inertial_number"] > i_min))
+    table = {k: v[keep] for k, v in table.items()}
+    rt = make_report(table, tmp_path).parameters["rigidity_transition"]
+    low = rt["at_smallest_i"]
+    assert low["inertial_number"] == pytest.approx(i_min)
+    assert {0.3, 0.4} <= set(np.round(low["activities"], 6))
+    assert not {0.3, 0.4} & set(np.round(rt["activities_used"], 6))   # not in the mu_c fits
+    assert low["A_t"]["value"] == pytest.approx(A_T, abs=0.015) and 0 < low["A_t"]["error"] < 0.05
+    assert "The same hinge fitted to `mu` at the smallest inertial number" in (
+        tmp_path / "report.md").read_text()
+
+
 def test_stress_readings_figure_plots_each_reading_over_its_own_pressure():
     """friction mu_R / pressure_R and (sigma_xx - sigma_yy) / pressure_R per reading; an
     index without the readings gets a note instead."""

@@ -232,6 +232,16 @@ def _markdown(p: dict, figures, extra=()) -> str:
                    f"bootstrap resamples of the activities); on the fall: A = "
                    f"{rt['activities_used']}. The line through the falling part "
                    f"(selection {rt['selection']}), as a cross-check: {cross}."), ""]
+    low = rt.get("at_smallest_i")
+    if low is not None and low["inertial_number"] is not None:
+        got = (_md(low["A_t"]) if low["A_t"]["value"] is not None
+               else f"not determined ({low['A_t']['reason']})")
+        lines += [(f"The same hinge fitted to `mu` at the smallest inertial number, I = "
+                   f"{low['inertial_number']:.3g} (one steady homogeneous point per activity "
+                   f"instead of a mu(I) fit over several; A = {low['activities']}): A_t = "
+                   f"{got}. It reads `mu` at a finite I for `mu_c`, so above the transition "
+                   "its zero is `a I` rather than 0, and below it `mu_c` plus the fit's rise "
+                   "at that I."), ""]
     if rt.get("fits_above", {}).get("note"):
         lines += [rt["fits_above"]["note"] + ".", ""]
     lines += ["## Orientation at the smallest I of each activity", "",

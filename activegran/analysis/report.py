@@ -43,6 +43,7 @@ from activegran.analysis.fit_parameters import (
     _parameters,
     _write_csv,
 )
+from activegran.analysis.fitting import json_number
 from activegran.analysis.isostaticity import IsostaticityCrossing
 from activegran.analysis.newtonian import NewtonianRegime
 from activegran.analysis.normal_stress import NormalStressDifference
@@ -62,7 +63,7 @@ from activegran.analysis.sweep_index import (
     join_indexes,
     load_index,
 )
-from activegran.analysis.tables import column, quasi_static
+from activegran.analysis.tables import at_smallest_inertial_number, column, quasi_static
 
 __all__ = [
     "CSV_FIELDS",
@@ -122,6 +123,10 @@ def make_report(index, out_dir, *, rheology: RheologyFits | None = None,
 
     rheo = (rheology or RheologyFits()).compute(table)
     rig = (rigidity or RigidityTransition()).compute(rheo.activity, *rheo.values("mu_c"))
+    # the cross-check: the same hinge on mu at the smallest I, one steady homogeneous point
+    # per activity where the mu(I) fit needs three
+    i_low, low = at_smallest_inertial_number(table)
+    rig_low = rig.like().compute(low["activity"], column(low, "mu"), column(low, "mu_err"))
     i_0 = dict(zip(rheo.activity, rheo.values("i_0")[0], strict=True))
     # A_t, or where it is only bracketed the first zero of mu_c (rig.threshold says so)
     a_ref, a_ref_err, _ = rig.threshold()
@@ -146,6 +151,13 @@ def make_report(index, out_dir, *, rheology: RheologyFits | None = None,
             {"activity": float(a), **_estimate(v, e, "not in the index")} for a, v, e in
             zip(qs["activity"], column(qs, name), column(qs, name + "_err"), strict=True)]}
         for name, f in nsd_readings.items()}
+    parameters["rigidity_transition"]["at_smallest_i"] = {
+        "inertial_number": json_number(i_low),
+        "activities": [float(x) for x in rig_low.activity],
+        "A_t": _estimate(rig_low.a_t, rig_low.a_t_err, rig_low.reason),
+        "fit": rig_low.fit.as_dict(),
+        "bracket": [json_number(x) for x in rig_low.bracket],
+    }
     parameters["n_points_all"] = len(everything["activity"])
     parameters["left_out"] = selection.left_out(everything)
     if parameters["left_out"]:
@@ -217,8 +229,9 @@ def make_report(index, out_dir, *, rheology: RheologyFits | None = None,
         lambda f: with_left_out(f, "phi"))
     add("mu_c_of_a.png", (6, 4.5),
         "Quasi-static friction mu_c(A) and the hinge fitted to it (a plateau, a straight "
-        "fall, zero above): its root is A_t.",
-        lambda f: rig.plot(f.add_subplot()))
+        "fall, zero above): its root is A_t; squares: mu at the smallest I of each activity "
+        "and the same hinge on them (the cross-check of the report's 'Transition estimates').",
+        lambda f: rig.plot(f.add_subplot(), rig_low, rf"$\mu$ at $I = {i_low:.3g}$"))
     add("mu_parameters_of_a.png", (13, 4),
         "mu(I) fit parameters Delta_mu, I_0 and a = Delta_mu / I_0 against A; "
         "a from the Newtonian log-log fit above A_t.",

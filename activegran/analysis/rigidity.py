@@ -95,6 +95,12 @@ class RigidityTransition:
         self._plateau = _NAN
         self._fit = FitResult.failed(HINGE_NAMES, "not computed")
 
+    def like(self) -> RigidityTransition:
+        """A new, unfitted transition with this one's settings (for a cross-check on other
+        ``mu_c`` estimates)."""
+        return RigidityTransition(self.plateau_points, self.plateau_drop, self.zero_tolerance,
+                                  self.min_points, self.bootstrap, self.seed)
+
     def compute(self, activity, mu_c, mu_c_err=None) -> RigidityTransition:
         a = np.asarray(activity, float)
         m = np.asarray(mu_c, float)
@@ -227,8 +233,21 @@ class RigidityTransition:
     def reason(self) -> str | None:
         return self._fit.reason
 
-    def plot(self, ax=None):
+    def plot(self, ax=None, cross_check: RigidityTransition | None = None,
+             cross_label: str = "cross-check"):
+        """``mu_c(A)``, the points on the fall and the hinge with ``A_t``; ``cross_check``: a
+        second transition fitted to other estimates of ``mu_c`` (hollow squares, its hinge
+        dotted)."""
         ax = axes_or_new(ax)
+        if cross_check is not None and cross_check.activity.size:
+            c = cross_check
+            ax.errorbar(c._activity, c._mu_c, yerr=error_bars(c._mu_c_err), fmt="s", mfc="none",
+                        color="C0", ms=5, capsize=2, label=cross_label)
+            if c.fit.ok:
+                p = c.fit.params
+                x = np.array([c._activity.min(), p["fall_start"], p["root"], c._activity.max()])
+                ax.plot(x, [p["plateau"], p["plateau"], 0.0, 0.0], ":", color="C0",
+                        label=rf"its hinge: $A_t = {format_pm(c.a_t, c.a_t_err)}$")
         if self._activity.size == 0:
             note_on_axes(ax, "mu_c(A) not available: no mu(I) fit succeeded")
         else:

@@ -69,3 +69,12 @@ def column(table: Table, name: str) -> np.ndarray:
     """A float column, or NaNs of the right length when the table lacks it."""
     n = len(next(iter(table.values()))) if table else 0
     return np.asarray(table[name], float) if name in table else np.full(n, np.nan)
+
+
+def at_smallest_inertial_number(index: Table) -> tuple[float, dict[str, np.ndarray]]:
+    """``(I, rows)``: the smallest inertial number of the table and its rows (one per
+    activity run there, sorted by activity); ``(nan, empty)`` for an empty table."""
+    series = by_inertial_number(index)
+    if not series:
+        return float("nan"), {name: np.asarray(col)[:0] for name, col in index.items()}
+    return series[0]
