@@ -51,7 +51,8 @@ def stationarity(series: dict, spacing: float = 1.0) -> dict:
                          f"{stats.DRIFT_PARTS} parts {means})")
         elif not math.isfinite(test["p"]) or not v.size >= need * tau:
             have = v.size / tau if v.size and math.isfinite(tau) else 0.0
-            short.append(f"{name} ({have:.0f})")
+            # floor, so that a window just short of the need never reads as the need itself
+            short.append(f"{name} ({math.floor(have * 10) / 10:g})")
     if short:
         notes.append(f"the window is too short to test {', '.join(short)}: it holds that "
                      f"many autocorrelation times, {need:.0f} needed")

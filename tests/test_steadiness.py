@@ -85,6 +85,17 @@ def test_the_stationarity_verdict():
     assert not short["stationary"] and "too short to test" in short["stationary_note"]
 
 
+def test_a_window_just_short_of_the_need_does_not_read_as_the_need(monkeypatch):
+    """1000 samples at an autocorrelation time of 50.2 hold 19.92 of them: the note says 19.9
+    (rounded it said 20, 20 needed)."""
+    rng = np.random.default_rng(3)
+    monkeypatch.setattr(stats, "autocorrelation_time", lambda v: 50.2)
+    v = steadiness.stationarity({k: 0.3 + 1e-3 * rng.normal(size=1000) for k in
+                                 ("mu", "phi", "delta_z")})
+    assert not v["stationary"]
+    assert "too short to test mu (19.9), phi (19.9), delta_z (19.9)" in v["stationary_note"]
+
+
 def test_the_homogeneity_verdict_and_its_warning_line():
     strain = np.arange(0.0, 100.0, 0.02)
     banded = ((strain > 21) & (strain < 86)).astype(float)
