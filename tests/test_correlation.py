@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import csv
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -92,3 +93,17 @@ def test_run_file_and_report(tiny_run_file, tmp_path):
     assert {"velocity_correlation.png", "velocity_correlation.csv"} <= names
     assert "## Velocity correlation lengths" in (tmp_path / "report" / "report.md").read_text()
 
+
+
+def test_a_skipped_run_file_is_named_from_the_working_directory(tmp_path, monkeypatch):
+    """A joined index's base can be '/' (its folders' common path): the warning names a missing
+    run file from the working directory, not by a path from the root."""
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "sweep").mkdir()
+    gone = (tmp_path / "sweep" / "points" / "gone.h5").relative_to("/")
+    table = {"file": np.array([str(gone)]), "inertial_number": np.array([0.1]),
+             "activity": np.array([0.5])}
+    rows, warning = correlation.sweep_correlations(table, Path("/"))
+    assert rows == [] and warning.startswith(
+        "velocity correlations skipped for 1 run file(s): sweep/points/gone.h5 (")
+    assert str(tmp_path) not in warning

@@ -129,6 +129,17 @@ def run_correlation(path, bin_width: float = BIN_WIDTH) -> RunCorrelation:
     return RunCorrelation(centres, curve(sums), xi, err, len(kept), cell)
 
 
+def _shown(path: Path) -> str:
+    """``path`` relative to the working directory when it lies under it, else absolute."""
+    import os
+
+    full = Path(os.path.abspath(path))
+    try:
+        return str(full.relative_to(Path.cwd()))
+    except ValueError:
+        return str(full)
+
+
 def sweep_correlations(table, base: Path) -> tuple[list[dict], str | None]:
     """One row per index row whose run file (column ``file``, relative to ``base``) can be
     read: ``file, inertial_number, activity, xi_zero, xi_zero_err, frames, cell`` and the
@@ -143,7 +154,10 @@ def sweep_correlations(table, base: Path) -> tuple[list[dict], str | None]:
         try:
             rc = run_correlation(path)
         except (OSError, KeyError, ValueError) as exc:   # io.RunFileError is a ValueError
-            skipped.append(f"{name} ({' '.join(str(exc).split())})")
+            # named as from the working directory (a joined index's base may be '/')
+            shown = _shown(path)
+            why = " ".join(str(exc).split()).replace(str(path), shown)
+            skipped.append(f"{shown} ({why})")
             continue
         rows.append(dict(file=str(name), inertial_number=float(table["inertial_number"][i]),
                          activity=float(table["activity"][i]), xi_zero=rc.xi_zero,
