@@ -233,6 +233,12 @@ class RigidityTransition:
     def reason(self) -> str | None:
         return self._fit.reason
 
+    def _hinge_line(self) -> tuple[np.ndarray, list]:
+        """The fitted hinge as a polyline over the activities' range."""
+        p = self._fit.params
+        x = np.array([self._activity.min(), p["fall_start"], p["root"], self._activity.max()])
+        return x, [p["plateau"], p["plateau"], 0.0, 0.0]
+
     def plot(self, ax=None, cross_check: RigidityTransition | None = None,
              cross_label: str = "cross-check"):
         """``mu_c(A)``, the points on the fall and the hinge with ``A_t``; ``cross_check``: a
@@ -244,9 +250,7 @@ class RigidityTransition:
             ax.errorbar(c._activity, c._mu_c, yerr=error_bars(c._mu_c_err), fmt="s", mfc="none",
                         color="C0", ms=5, capsize=2, label=cross_label)
             if c.fit.ok:
-                p = c.fit.params
-                x = np.array([c._activity.min(), p["fall_start"], p["root"], c._activity.max()])
-                ax.plot(x, [p["plateau"], p["plateau"], 0.0, 0.0], ":", color="C0",
+                ax.plot(*c._hinge_line(), ":", color="C0",
                         label=rf"its hinge: $A_t = {format_pm(c.a_t, c.a_t_err)}$")
         if self._activity.size == 0:
             note_on_axes(ax, "mu_c(A) not available: no mu(I) fit succeeded")
@@ -258,10 +262,7 @@ class RigidityTransition:
                 ax.plot(self._activity[self._used], self._mu_c[self._used], "o", mfc="none",
                         mec="C3", ms=9, label="on the fall")
         if self._fit.ok:
-            p = self._fit.params
-            x = np.array([self._activity.min(), p["fall_start"], p["root"], self._activity.max()])
-            ax.plot(x, [p["plateau"], p["plateau"], 0.0, 0.0], "-", color="C3",
-                    label="hinge fit")
+            ax.plot(*self._hinge_line(), "-", color="C3", label="hinge fit")
             label = rf"$A_t = {format_pm(self.a_t, self.a_t_err)}$"
             ax.axvline(self.a_t, color="C3", ls="--", label=label)
             if np.isfinite(self.a_t_err):
