@@ -79,11 +79,21 @@ class Sampler:
     at_end: bool = True
 
     def begin(self, sim, b: int):
-        """At the shear's start: where the running sums stand, the windows' first entry."""
+        """At the shear's start: the running sums restarted, the windows' first entry."""
         view = sim.view()
-        t = sim.tracks[b]
-        t.last_acc, t.last_acc_steps = view["acc"][b].copy(), int(view["acc_steps"][b])
+        self._restart(sim, b)
         self._swim(sim, view, b, None)
+
+    @staticmethod
+    def _restart(sim, b: int):
+        """System b's running sums from zero (:meth:`State.restart_sums`): each sample
+        sums its own interval only.  (A track restored from a checkpoint written before
+        this holds the sums since the shear's start: its next mean is their difference.)"""
+        sim.engine.restart_sums(b)
+        view = sim.view()              # this step's copy of the engine's fields, kept true
+        view["acc"][b], view["acc_steps"][b] = 0.0, 0
+        t = sim.tracks[b]
+        t.last_acc, t.last_acc_steps = np.zeros_like(view["acc"][b]), 0
 
     def act(self, sim, b: int):
         view = sim.view()
@@ -95,7 +105,7 @@ class Sampler:
         mean = observables.interval_mean(t.last_acc, t.last_acc_steps, acc, steps)
         if mean is None:
             return
-        t.last_acc, t.last_acc_steps = acc.copy(), steps
+        self._restart(sim, b)
         strain, time_, step = (c[b] for c in view["clock"])
         hist_x, hist_v, dz = view["hist_x"][b], view["hist_v"][b], view["delta_z"][b]
         dz_hist = np.histogram(dz, bins=DZ_BINS)[0]

@@ -178,6 +178,16 @@ class State:
             self.acc_steps[b] = 0
 
     @ti.kernel
+    def restart_sums(self, b: ti.i32):
+        """System b's running sums from zero: a reader that has taken its interval mean
+        starts the next one here, so that no sum grows over the run (a sum of n steps rounds
+        each step's addend to its last place, eps n of the addend: 4e-9 of a constant area
+        fraction after 2e7 steps)."""
+        for q in range(self.nq):
+            self.acc[b, q] = 0.0
+        self.acc_steps[b] = 0
+
+    @ti.kernel
     def init_system_sums(self):
         for b in range(self.B):
             a = ti.cast(0.0, ti.f64)   # sums in f64 whatever the precision
@@ -209,7 +219,7 @@ class State:
 
     def running_sums(self) -> tuple[np.ndarray, np.ndarray]:
         """The per-step observables (:data:`activegran.observables.INSTANT`) summed since the
-        last reset, (B, columns), and the steps summed, (B,):
+        last reset (:meth:`restart_sums`), (B, columns), and the steps summed, (B,):
         :func:`activegran.observables.interval_mean` of two readings is the mean between."""
         return self.acc.to_numpy(), self.acc_steps.to_numpy()
 

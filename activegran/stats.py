@@ -128,8 +128,9 @@ DRIFT_MIN_TAUS = 20.0
 
 
 CONSTANT_SPREAD = 1e-9    # a series whose spread is below this share of its size is constant
-# (the area fraction at constant volume: its sample means differ by the rounding of the
-# running sums they are taken from, about 1e-16 a sample of the run)
+# (the area fraction at constant volume: its sample means differ by the rounding of the sums
+# of their own intervals, about 1e-15; in run files written while the sums ran over the whole
+# run, eps times the steps so far: 2.4e-9 after 2e7 steps, read as a drift there)
 
 
 def autocorrelation_time(values, window: float = 5.0) -> float:

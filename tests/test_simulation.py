@@ -286,3 +286,25 @@ def test_constant_volume_at_a_chosen_area_fraction():
     np.testing.assert_array_equal(sim.engine.lx.to_numpy(), lx)
     with pytest.raises(config.ConfigError, match="needs barostat.enabled = false"):
         small(**{"barostat.area_fraction": 0.8})
+
+
+def test_each_sample_sums_its_own_interval():
+    """The running sums restart at every sample: a constant area fraction reads the same in
+    every sample however long the run has summed: sums as if 1e11 steps had been taken into
+    the shear (a sum that large rounds each step's 0.6 to its last place, 1.5e-5) must not
+    show."""
+    over = {"preparation.duration": 2.0, "run.strain": 0.06, "run.transient_strain": 0.0,
+            "run.observable_interval": 0.01, "barostat.enabled": False,
+            "barostat.area_fraction": 0.6, "flow.inertial_number": 0.05,
+            "flow.activity": 0.5}
+    sim = Simulation([small(**over)])
+    sim.prepare()
+    sim.start_shear()               # (which restarts every sum)
+    e = sim.engine
+    e.acc.from_numpy(e.acc.to_numpy() + 1e11 * e.instant())
+    e.acc_steps.from_numpy(e.acc_steps.to_numpy() + 10**11)
+    out = sim.run()
+    phi = [s["phi"] for s in sim.tracks[0].samples]
+    assert len(phi) >= 5
+    np.testing.assert_allclose(phi, 0.6, rtol=1e-13)
+    assert out[0]["phi"] == pytest.approx(0.6, rel=1e-13)
