@@ -67,6 +67,18 @@ def main(argv=None) -> int:
             reference = steady_homogeneous(reference).rows(reference)
         view = fixed_volume.pressure_view(chosen.rows(table), args.a_t, reference)
         lines.append(fixed_volume.pressure_markdown(view, result))
+    hollow = fixed_volume.left_out_points(chosen.rows(table), chosen.rows(table, keep=False))
+    if hollow:
+        lines += ["The points left out that no kept run replaces (the longest run of each "
+                  "volume, Gamma and seed; hollow in g_of_gamma.png):", "",
+                  "| phi | Gamma | seed | strain averaged | mu | G | delta_Z |",
+                  "|---|---|---|---|---|---|---|"]
+        for r in hollow:
+            g = f"{r['g']:.4f} ± {r['g_err']:.4f}" if r["g"] == r["g"] else "- (mu <= 0)"
+            lines.append(f"| {r['phi']:.4g} | {r['gamma']:.3g} | {r['seed']:g} | "
+                         f"{r['strain']:.3g} | {r['mu']:.4f} ± {r['mu_err']:.4f} | {g} | "
+                         f"{r['delta_z']:.3f} |")
+        lines.append("")
     if left:
         lines += ["Left out:", ""]
         for r in left:
@@ -86,7 +98,7 @@ def main(argv=None) -> int:
             fit["pressure_view"] = dict(a_t=view["a_t"],
                                         crossings=[_json_row(c) for c in view["crossings"]])
         (out / "fit.json").write_text(json.dumps(fit, indent=1) + "\n")
-        fixed_volume.figures(result, out)
+        fixed_volume.figures(result, out, hollow)
     return 0
 
 

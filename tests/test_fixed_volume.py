@@ -101,6 +101,30 @@ def test_rows_without_a_positive_mu_are_left_out_and_figures_are_drawn(tmp_path)
         assert (tmp_path / name).stat().st_size > 1000
 
 
+def test_left_out_points_are_the_longest_runs_no_kept_run_replaces(tmp_path):
+    """A volume's Gamma = 0.003 with two lengths (the longer is drawn), one with mu < 0 (no G),
+    and a left-out run whose volume, Gamma and seed a kept run has (not drawn)."""
+    def rows(*entries):
+        keys = ("phi", "inertial_number", "activity", "seed", "strain_averaged", "mu",
+                "mu_err", "delta_z")
+        return {k: np.array([e[i] for e in entries], float) for i, k in enumerate(keys)}
+
+    kept = rows((0.78, 0.01, 1.0, 1, 20, 0.10, 0.01, 0.4))
+    left = rows((0.78, 0.003, 1.0, 1, 20, 0.15, 0.01, -0.2),
+                (0.78, 0.003, 1.0, 1, 40, 0.12, 0.01, -0.1),
+                (0.76, 0.003, 1.0, 2, 40, -0.04, 0.01, -0.5),
+                (0.78, 0.01, 1.0, 1, 40, 0.20, 0.01, 0.3))
+    points = fixed_volume.left_out_points(kept, left)
+    assert [(p["phi"], p["gamma"], p["strain"]) for p in points] == [
+        (0.76, 0.003, 40.0), (0.78, 0.003, 40.0)]
+    assert math.isnan(points[0]["g"])
+    assert points[1]["g"] == pytest.approx(0.003 / 0.12)
+    assert points[1]["g_err"] == pytest.approx(0.003 / 0.12 * 0.01 / 0.12)
+    t = campaign(volumes=(0.70, 0.72, 0.78))
+    fixed_volume.figures(fixed_volume.analyse(t), tmp_path, points)
+    assert (tmp_path / "g_of_gamma.png").stat().st_size > 1000
+
+
 def test_every_shipped_sweep_file_loads_and_the_constant_volume_one_fixes_the_box():
     from pathlib import Path
 

@@ -64,6 +64,37 @@ def fluidity(table: Table) -> Fluidity:
     return out
 
 
+def left_out_points(kept: Table, left: Table) -> list[dict]:
+    """The points the fits left out (not steady or not homogeneous) as the figure draws them
+    (hollow): per row ``phi``, ``gamma``, ``g``, ``g_err`` (:func:`fluidity`'s, one seed
+    each), ``mu``, ``mu_err``, ``delta_z``, ``strain``.  Of the runs of one (volume, Gamma,
+    seed) only the longest, and none where a kept run has them; a row whose ``mu`` is not
+    positive has no finite ``G`` (``g`` NaN)."""
+    def keys(t):
+        phi = np.round(column(t, "phi"), PHI_DECIMALS)
+        a = column(t, "activity")
+        gamma = column(t, "inertial_number") / np.sqrt(np.where(a > 0, a, np.nan))
+        return phi, gamma, column(t, "seed")
+
+    taken = {(p, round(g, 10), s) for p, g, s in zip(*keys(kept))}
+    phi, gamma, seed = keys(left)
+    mu, mu_err = column(left, "mu"), column(left, "mu_err")
+    strain, dz = column(left, "strain_averaged"), column(left, "delta_z")
+    best: dict = {}
+    for k in range(len(mu)):
+        key = (phi[k], round(gamma[k], 10), seed[k])
+        if key in taken or not np.isfinite(gamma[k]):
+            continue
+        if key not in best or strain[best[key]] < strain[k]:
+            best[key] = k
+    g = np.sqrt(column(left, "activity")) * column(left, "inertial_number") / mu
+    g, g_err = np.where(mu > 0, g, np.nan), np.where(mu > 0, np.abs(g) * mu_err / mu, np.nan)
+    return [dict(phi=float(phi[k]), gamma=float(gamma[k]), seed=float(seed[k]),
+                 g=float(g[k]), g_err=float(g_err[k]), mu=float(mu[k]),
+                 mu_err=float(mu_err[k]), delta_z=float(dz[k]), strain=float(strain[k]))
+            for k in sorted(best.values(), key=lambda k: (phi[k], gamma[k], seed[k]))]
+
+
 def critical_fluidity(gamma, g, g_err, points: int = LOW_GAMMA_POINTS) -> FitResult:
     """``G_c``: the intercept of the weighted line ``G = G_c + s Gamma`` through the
     ``points`` smallest ``Gamma`` (at least 2)."""
@@ -244,9 +275,10 @@ def markdown(result: dict) -> str:
     return "\n".join(lines) + "\n"
 
 
-def figures(result: dict, folder):
-    """``g_of_gamma.png`` (G against Gamma, one curve per volume) and ``g_c_of_phi.png``
-    (G_c against phi with the line of phi_t) in ``folder``."""
+def figures(result: dict, folder, left_out: list[dict] | None = None):
+    """``g_of_gamma.png`` (G against Gamma, one curve per volume; the points of
+    ``left_out`` (:func:`left_out_points`) hollow in their volume's colour) and
+    ``g_c_of_phi.png`` (G_c against phi with the line of phi_t) in ``folder``."""
     from pathlib import Path
 
     import matplotlib
@@ -261,6 +293,14 @@ def figures(result: dict, folder):
     for k, v in enumerate(f.phi):
         ax.errorbar(f.gamma[k], f.g[k], f.g_err[k], marker="o", ms=3, capsize=2,
                     color=colours[k], label=f"phi = {v:.3g}")
+    hollow = [p for p in left_out or () if np.isfinite(p["g"])]
+    for p in hollow:
+        k = np.flatnonzero(np.isclose(f.phi, p["phi"]))
+        colour = colours[k[0]] if k.size else "grey"
+        ax.errorbar([p["gamma"]], [p["g"]], [p["g_err"]], marker="o", ms=4, mfc="none",
+                    ls="none", capsize=2, color=colour)
+    if hollow:
+        ax.plot([], [], "o", mfc="none", color="grey", label="not steady or homogeneous")
     ax.set_xscale("log")
     ax.set_xlabel("Gamma = I / sqrt(A)")
     ax.set_ylabel("G = sqrt(A) I / mu")
