@@ -134,8 +134,8 @@ def test_every_shipped_sweep_file_loads_and_the_constant_volume_one_fixes_the_bo
     for path in sorted(folder.glob("*.toml")):
         assert spec.load(path).points, path.name
     points = spec.load(folder / "constant_volume.toml").points
-    assert len(points) == 71   # 8 area fractions x 6 Gamma, 0.82 at the 3 smallest, 12 longer,
-    #                            4 at Gamma = 0.003, 3 of those longer and one with seed 2
+    assert len(points) == 73   # 8 area fractions x 6 Gamma, 0.82 at the 3 smallest, 12 longer,
+    #                            4 at Gamma = 0.003, 3 of those longer, 3 of them with seed 2
     assert all(not p.config.barostat.enabled and p.config.barostat.area_fraction > 0
                for p in points)
     short = [p for p in points if p.config.run.strain == 22.0 and
@@ -157,7 +157,7 @@ def test_every_shipped_sweep_file_loads_and_the_constant_volume_one_fixes_the_bo
         but_strain(p) for p in short + first}
     again = [p for p in points if p.config.system.seed != 1]
     assert [(p.config.barostat.area_fraction, p.config.flow.inertial_number, p.config.run.strain)
-            for p in again] == [(0.76, 0.003, 42.0)]
+            for p in again] == [(0.76, 0.003, 42.0), (0.77, 0.003, 42.0), (0.78, 0.003, 42.0)]
 
 
 def test_the_study_script_reads_an_index_and_writes_the_report(tmp_path, capsys):
