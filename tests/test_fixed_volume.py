@@ -156,8 +156,9 @@ def test_every_shipped_sweep_file_loads_and_the_constant_volume_one_fixes_the_bo
     assert len(longer) == 15 and {but_strain(p) for p in longer} <= {
         but_strain(p) for p in short + first}
     again = [p for p in points if p.config.system.seed != 1]
-    assert [(p.config.barostat.area_fraction, p.config.flow.inertial_number, p.config.run.strain)
-            for p in again] == [(0.76, 0.003, 42.0), (0.77, 0.003, 42.0), (0.78, 0.003, 42.0)]
+    assert sorted((p.config.barostat.area_fraction, p.config.flow.inertial_number,
+                   p.config.run.strain) for p in again) == [
+        (0.76, 0.003, 42.0), (0.77, 0.003, 42.0), (0.78, 0.003, 42.0)]
 
 
 def test_the_study_script_reads_an_index_and_writes_the_report(tmp_path, capsys):
