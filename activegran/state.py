@@ -181,8 +181,8 @@ class State:
     def restart_sums(self, b: ti.i32):
         """System b's running sums from zero: a reader that has taken its interval mean
         starts the next one here, so that no sum grows over the run (a sum of n steps rounds
-        each step's addend to its last place, eps n of the addend: 4e-9 of a constant area
-        fraction after 2e7 steps)."""
+        each step's addend to its last place, up to eps n of the addend: a constant area
+        fraction spread by 2.4e-9 of itself over 2e7 steps)."""
         for q in range(self.nq):
             self.acc[b, q] = 0.0
         self.acc_steps[b] = 0
