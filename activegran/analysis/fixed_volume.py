@@ -44,13 +44,9 @@ def fluidity(table: Table) -> Fluidity:
     from ``phi``: at constant volume the configured one), grouped by volume and ``Gamma``:
     the seeds' mean, its error ``sqrt(sum e^2) / n`` with ``e = G mu_err / mu``.  A row whose
     ``mu`` is not positive has no finite ``G`` and is left out."""
-    inertial, activity = column(table, "inertial_number"), column(table, "activity")
-    mu, mu_err = column(table, "mu"), column(table, "mu_err")
-    phi = np.round(column(table, "phi"), PHI_DECIMALS)
-    ok = (mu > 0) & (activity > 0) & np.isfinite(phi)
-    gamma = np.where(ok, inertial / np.sqrt(np.where(activity > 0, activity, 1.0)), np.nan)
-    g = np.where(ok, np.sqrt(np.abs(activity)) * inertial / np.where(ok, mu, 1.0), np.nan)
-    g_err = np.abs(g) * mu_err / np.where(ok, mu, 1.0)
+    phi, gamma, g, g_err = _rows(table)
+    ok = np.isfinite(g) & np.isfinite(phi)
+    gamma = np.where(ok, gamma, np.nan)
     volumes = np.unique(phi[ok])
     out = Fluidity(phi=volumes, gamma=[], g=[], g_err=[], seeds=[])
     for v in volumes:
@@ -64,21 +60,29 @@ def fluidity(table: Table) -> Fluidity:
     return out
 
 
+def _rows(table: Table):
+    """Per row the volume ``phi`` (rounded), ``Gamma = I / sqrt(A)`` (NaN where ``A <= 0``),
+    ``G = sqrt(A) I / mu`` and its error ``G mu_err / mu`` (NaN where ``mu <= 0``)."""
+    inertial, activity = column(table, "inertial_number"), column(table, "activity")
+    mu, mu_err = column(table, "mu"), column(table, "mu_err")
+    phi = np.round(column(table, "phi"), PHI_DECIMALS)
+    root = np.sqrt(np.where(activity > 0, activity, np.nan))
+    safe = np.where(mu > 0, mu, 1.0)
+    g = np.where(mu > 0, root * inertial / safe, np.nan)
+    return phi, inertial / root, g, np.abs(g) * mu_err / safe
+
+
 def left_out_points(kept: Table, left: Table) -> list[dict]:
     """The points the fits left out (not steady or not homogeneous) as the figure draws them
     (hollow): per row ``phi``, ``gamma``, ``g``, ``g_err`` (:func:`fluidity`'s, one seed
     each), ``mu``, ``mu_err``, ``delta_z``, ``strain``.  Of the runs of one (volume, Gamma,
     seed) only the longest, and none where a kept run has them; a row whose ``mu`` is not
     positive has no finite ``G`` (``g`` NaN)."""
-    def keys(t):
-        phi = np.round(column(t, "phi"), PHI_DECIMALS)
-        a = column(t, "activity")
-        gamma = column(t, "inertial_number") / np.sqrt(np.where(a > 0, a, np.nan))
-        return phi, gamma, column(t, "seed")
-
-    taken = {(p, round(g, 10), s) for p, g, s in zip(*keys(kept))}
-    phi, gamma, seed = keys(left)
-    mu, mu_err = column(left, "mu"), column(left, "mu_err")
+    kept_phi, kept_gamma = _rows(kept)[:2]
+    taken = {(p, round(g, 10), s)
+             for p, g, s in zip(kept_phi, kept_gamma, column(kept, "seed"))}
+    phi, gamma, g, g_err = _rows(left)
+    seed, mu, mu_err = column(left, "seed"), column(left, "mu"), column(left, "mu_err")
     strain, dz = column(left, "strain_averaged"), column(left, "delta_z")
     best: dict = {}
     for k in range(len(mu)):
@@ -87,8 +91,6 @@ def left_out_points(kept: Table, left: Table) -> list[dict]:
             continue
         if key not in best or strain[best[key]] < strain[k]:
             best[key] = k
-    g = np.sqrt(column(left, "activity")) * column(left, "inertial_number") / mu
-    g, g_err = np.where(mu > 0, g, np.nan), np.where(mu > 0, np.abs(g) * mu_err / mu, np.nan)
     return [dict(phi=float(phi[k]), gamma=float(gamma[k]), seed=float(seed[k]),
                  g=float(g[k]), g_err=float(g_err[k]), mu=float(mu[k]),
                  mu_err=float(mu_err[k]), delta_z=float(dz[k]), strain=float(strain[k]))
