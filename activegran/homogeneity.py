@@ -128,10 +128,10 @@ def voids(gas: np.ndarray, offset: float, lx: float) -> tuple[np.ndarray, int]:
             if overlap > 1e-9:
                 union(labels[ny - 1, col], labels[0, j % nx])
     roots = np.array([find(a) for a in range(count + 1)])
-    merged = roots[labels]
-    _, dense = np.unique(merged, return_inverse=True)   # 0 stays 0 (the smallest root)
-    dense = dense.reshape(gas.shape)
-    return dense, int(dense.max())
+    kept = np.unique(roots[1:])                # the roots of the voids, 1 ... count
+    number = np.zeros(count + 1, dtype=int)    # label 0 (not gas) stays 0, even where no
+    number[kept] = np.arange(1, len(kept) + 1)  # cell is dense (one void fills the grid)
+    return number[roots[labels]], len(kept)
 
 
 def void_sizes(labels: np.ndarray, count: int) -> tuple[np.ndarray, np.ndarray]:
@@ -154,18 +154,21 @@ def _undefined(bins: int) -> dict:
 
 
 def measure(position, diameter, box: Box, velocity, theta, delta_z, shear_rate: float,
-            bins: int, gas_threshold: float = GAS_THRESHOLD, band_span: float = BAND_SPAN) -> dict:
+            bins: int, gas_threshold: float = GAS_THRESHOLD, band_span: float = BAND_SPAN,
+            mass=None) -> dict:
     """The homogeneity observables of one system at one time (see the module docstring).
 
     position (N, 2) wrapped into the cell, velocity (N, 2) lab frame (with the Lees-Edwards
-    jump of the wrap), theta (N,) body angles, delta_z (N,) per-grain delta_Z.
+    jump of the wrap), theta (N,) body angles, delta_z (N,) per-grain delta_Z, mass (N,) the
+    grains' masses, which weight the velocities (default: disks of one density, ~ d^2; pass
+    :func:`activegran.units.grain_mass_inertia`'s for spheres, ~ d^3).
     """
     pos = np.asarray(position, dtype=float)
     d = np.asarray(diameter, dtype=float)
     if not (math.isfinite(box.lx * box.ly) and box.lx > 0 and box.ly > 0
             and np.isfinite(pos).all() and np.isfinite(velocity).all()):
         return _undefined(bins)     # a system in trouble: its health check stops it
-    mass = d * d
+    mass = d * d if mass is None else np.asarray(mass, dtype=float)
     layer = _index(pos[:, 1], box.ly, bins)
     pts, w = area_points(pos, d, box)
     phi_profile = np.bincount(_index(pts[:, 1], box.ly, bins), weights=w, minlength=bins)

@@ -29,7 +29,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from . import homogeneity, observables, swim
+from . import homogeneity, observables, swim, units
 from .observables import DZ_BINS, DZ_NEAR_TWO  # noqa: F401 (DZ_BINS: API)
 
 
@@ -112,8 +112,11 @@ class Sampler:
         fr = sim.frame(b, fields=view)
         if not t.profile_bins:
             t.profile_bins = homogeneity.profile_bins(fr.box)
+        grains = sim.configs[b].system
         hom = homogeneity.measure(fr.position, fr.diameter, fr.box, fr.velocity, fr.theta,
-                                  fr.delta_z, float(sim.engine.shear_rate[b]), t.profile_bins)
+                                  fr.delta_z, float(sim.engine.shear_rate[b]), t.profile_bins,
+                                  mass=units.grain_mass_inertia(fr.diameter, grains.density,
+                                                                grains.body)[0])
         sample = dict(strain=float(strain), time=float(time_),
                       **observables.from_means(mean, sim.configs[b].flow.pressure),
                       **observables.orientation_sample(hist_x, hist_v),

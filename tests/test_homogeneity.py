@@ -142,3 +142,19 @@ def test_a_state_that_is_not_finite_gives_nan_not_an_error():
     assert all(np.isnan(m[k]).all() for k in (*h.PROFILES, *h.SCALARS))
     pos[3, 0] = np.nan
     assert np.isnan(measure(pos, d, Box(LX, LY))["gas_fraction"])
+
+
+def test_a_grid_that_is_all_gas_is_one_void_across_the_cell():
+    """No dense cell at all: one void of the whole area, spanning the width, banded."""
+    labels, count = h.voids(np.ones((3, 4), bool), 1.3, 12.0)
+    assert count == 1 and np.all(labels == 1)
+    area, span = h.void_sizes(labels, count)
+    assert area.tolist() == [1.0] and span.tolist() == [1.0]
+    pos = np.array([[0.0, 0.0]])
+    m = measure(pos, np.array([0.1]), Box(LX, LY, 2.0))
+    assert m["gas_fraction"] == 1.0 and m["banded"] == 1.0 and m["void_area"] == 1.0
+    # one dense cell: still one void
+    g = np.ones((3, 4), bool)
+    g[1, 1] = False
+    labels, count = h.voids(g, 0.0, 12.0)
+    assert count == 1 and labels[1, 1] == 0 and (labels == 1).sum() == 11

@@ -308,3 +308,25 @@ def test_each_sample_sums_its_own_interval():
     assert len(phi) >= 5
     np.testing.assert_allclose(phi, 0.6, rtol=1e-13)
     assert out[0]["phi"] == pytest.approx(0.6, rel=1e-13)
+
+
+def test_the_homogeneity_sample_weights_velocities_with_the_body_masses():
+    """A sphere run's profile of the non-affine velocity is mass-weighted with m ~ d^3 (its
+    grains' masses), not with a disk's d^2: the last sample (at the run's end) is what
+    homogeneity.measure gives for the final state with the sphere masses."""
+    from activegran import homogeneity, units
+
+    cfg = small(**{"system.body": "sphere", "run.strain": 0.03,
+                   "run.transient_strain": 0.0, "flow.inertial_number": 0.1,
+                   "flow.activity": 0.5})
+    sim = Simulation([cfg])
+    sim.run()
+    fr = sim.frame(0)
+    args = (fr.position, fr.diameter, fr.box, fr.velocity, fr.theta, fr.delta_z,
+            float(sim.engine.shear_rate[0]), sim.tracks[0].profile_bins)
+    spheres = homogeneity.measure(*args, mass=units.grain_mass_inertia(fr.diameter,
+                                                                       body="sphere")[0])
+    disks = homogeneity.measure(*args)
+    got = sim.tracks[0].samples[-1]["velocity_deviation"]
+    assert got == pytest.approx(spheres["velocity_deviation"], rel=1e-12)
+    assert abs(disks["velocity_deviation"] / got - 1) > 1e-3
