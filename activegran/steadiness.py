@@ -89,13 +89,14 @@ def homogeneity(strain, samples: dict) -> dict:
     banded = np.asarray(samples["banded"], dtype=float)
     gas = np.asarray(samples["gas_fraction"], dtype=float)
     nan = float("nan")
-    share = float(np.nanmean(banded > 0.5)) if banded.size else nan
+    seen = np.isfinite(banded)   # samples without the observables (an older checkpoint's)
+    share = float(np.mean(banded[seen] > 0.5)) if seen.any() else nan
     eps = episodes(strain, banded)
     out = dict(banded_share=share, banded_episodes=len(eps), band_start=nan, band_end=nan,
                band_gas_fraction=nan, first_band_strain=float(strain[eps[0][0]]) if eps else nan,
                last_band_strain=nan,
                gas_fraction_max=float(np.nanmax(gas)) if gas.size else nan)
-    out["homogeneous"] = bool(banded.size) and share <= 1.0 - HOMOGENEOUS_SHARE
+    out["homogeneous"] = bool(seen.any()) and share <= 1.0 - HOMOGENEOUS_SHARE
     note = ""
     if eps:
         first, last = max(eps, key=lambda e: strain[e[1]] - strain[e[0]])
@@ -108,15 +109,18 @@ def homogeneity(strain, samples: dict) -> dict:
                     f"{strain[eps[-1][1]]:.1f} (the longest {span})")
         note = (f"banded {span}, gas fraction up to {out['band_gas_fraction']:.2f}; "
                 f"{100 * share:.0f} % of the samples banded")
-    elif not banded.size:
+    elif not seen.any():
         note = "no samples with homogeneity observables"
+    if seen.any() and not seen.all():
+        note += ("; " if note else "") + (f"{int((~seen).sum())} of {seen.size} samples without "
+                                          "homogeneity observables, not counted")
     out["homogeneous_note"] = note
     return out
 
 
 def homogeneous_samples(strain, banded) -> np.ndarray:
-    """Mask of the samples outside every banded episode."""
-    keep = np.ones(len(strain), dtype=bool)
+    """Mask of the samples outside every banded episode (and with the observables)."""
+    keep = np.isfinite(np.asarray(banded, dtype=float))
     for first, last in episodes(strain, banded):
         keep[first:last + 1] = False
     return keep

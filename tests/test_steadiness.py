@@ -182,3 +182,29 @@ def test_the_warning_line_of_several_episodes_names_their_span_and_the_longest()
         "banded in 3 episodes from strain 20.3 to 89.1 (the longest from strain 20.3 to 51.9), "
         "gas fraction up to 0.36")
     assert v["last_band_strain"] == pytest.approx(89.1, abs=0.03)
+
+
+def test_samples_without_the_observables_count_in_neither_state():
+    """A run resumed from a checkpoint written before the homogeneity observables existed has
+    NaN ``banded`` in its first samples: the banded share is that of the samples observed, the
+    note says how many were not, and neither state's averages take them."""
+    from activegran.analysis.states import states
+
+    strain = np.arange(0.0, 100.0, 0.02)
+    banded = np.zeros_like(strain)
+    banded[: 3000] = np.nan                               # 60 of 100 unobserved
+    banded[(strain > 80) & (strain < 84)] = 1.0           # 10 % of the 40 observed
+    v = steadiness.homogeneity(strain, {"banded": banded, "gas_fraction": 0.3 * banded})
+    assert v["banded_share"] == pytest.approx(0.1, abs=0.002)
+    assert not v["homogeneous"]
+    assert "3000 of 5000 samples without homogeneity observables" in v["homogeneous_note"]
+    keep = steadiness.homogeneous_samples(strain, banded)
+    assert keep.sum() == pytest.approx(1800, abs=2)
+    assert not keep[:3000].any()
+    rng = np.random.default_rng(1)
+    mu = np.where(strain < 60, 5.0, 0.3) + 0.01 * rng.standard_normal(strain.size)
+    s = states(strain, {"banded": banded, "gas_fraction": 0.3 * banded, "mu": mu,
+                        "phi": 0.7 + 0 * mu, "delta_z": 0 * mu})
+    assert s["homogeneous_mu"] == pytest.approx(0.3, abs=0.01)
+    assert s["banded_mu"] == pytest.approx(0.3, abs=0.01)
+    assert s["banded_strain"] == pytest.approx(4.0, abs=0.1)

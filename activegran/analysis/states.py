@@ -27,7 +27,8 @@ def states(strain, series: dict) -> dict:
     spacing = float(np.mean(np.diff(strain))) if strain.size > 1 else float("nan")
     out.update(steadiness.stationarity({q: series[q] for q in steadiness.TESTED}, spacing))
     calm = steadiness.homogeneous_samples(strain, series["banded"])
-    for state, mask in (("homogeneous", calm), ("banded", ~calm)):
+    seen = np.isfinite(np.asarray(series["banded"], dtype=float))   # with the observables
+    for state, mask in (("homogeneous", calm), ("banded", ~calm & seen)):
         out[f"{state}_strain"] = float(mask.sum() * spacing)
         for q in QUANTITIES:
             r = stats.correlated_average(np.asarray(series[q], dtype=float)[mask])
