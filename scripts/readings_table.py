@@ -9,7 +9,9 @@ defaults (read from its run file's config); the table gives, per activity, the d
 and each reading's values with ``z = (x - x_default) / sqrt(err^2 + err_default^2)`` for the
 scalars (block errors of one seed each: the readings share the initial packing, so a |z| of 2-3
 is within chance for 16 comparisons a column).  The orientation angles are given with their
-amplitude and noise floor (an angle whose amplitude is under its floor is undetermined).
+amplitude and noise floor (an angle whose amplitude is under its floor is undetermined).  Each
+row says whether its point is steady and homogeneous (docs/model.md 6): "yes", what failed
+(its banded share, "not stationary"), or "-" for a point run before the verdicts existed.
 """
 
 from __future__ import annotations
@@ -42,6 +44,21 @@ def reading(directory: Path, file: str) -> str:
     return readings.label(tomllib.loads(read_config_text(directory / file)), READINGS)
 
 
+def verdict(row: dict) -> str:
+    """An index row's verdicts in short: "yes" (stationary and homogeneous), what failed, or
+    "-" (no verdicts: an index written before them)."""
+    stationary, homogeneous = (str(row.get(k, "")).strip().lower()
+                               for k in ("stationary", "homogeneous"))
+    if stationary in ("", "nan") or homogeneous in ("", "nan"):
+        return "-"
+    why = []
+    if not readings.passes(homogeneous):
+        why.append(f"banded {100 * float(row.get('banded_share') or 'nan'):.0f} %")
+    if not readings.passes(stationary):
+        why.append("not stationary")
+    return "; ".join(why) or "yes"
+
+
 def read_rows(directory: Path) -> list[dict]:
     index = directory / "index.csv"
     if not index.is_file():
@@ -51,7 +68,7 @@ def read_rows(directory: Path) -> list[dict]:
     with index.open() as fh:
         for row in csv.DictReader(fh):
             r = {"reading": reading(directory, row["file"]), "activity": float(row["activity"]),
-                 "strain": float(row["strain_averaged"])}
+                 "strain": float(row["strain_averaged"]), "steady": verdict(row)}
             for k in [s for s, _ in SCALARS] + [a for a, _, _ in ANGLES]:
                 # (an index of older code lacks the stress readings: NaN)
                 r[k], r[k + "_err"] = float(row.get(k, "nan")), float(row.get(k + "_err", "nan"))
@@ -67,9 +84,10 @@ def _z(x, ex, y, ey) -> str:
 
 
 def markdown(rows: list[dict]) -> str:
-    head = ("| A | reading | strain | " + " | ".join(f"{lab} (z)" for _, lab in SCALARS) + " | "
+    head = ("| A | reading | strain | steady, homogeneous | "
+            + " | ".join(f"{lab} (z)" for _, lab in SCALARS) + " | "
             + " | ".join(f"{lab} [deg] (amp / floor)" for _, _, lab in ANGLES) + " |")
-    lines = [head, "|" + "---|" * (3 + len(SCALARS) + len(ANGLES))]
+    lines = [head, "|" + "---|" * (4 + len(SCALARS) + len(ANGLES))]
     for a in sorted({r["activity"] for r in rows}):
         group = [r for r in rows if r["activity"] == a]
         base = next((r for r in group if r["reading"] == DEFAULTS), None)
@@ -85,8 +103,8 @@ def markdown(rows: list[dict]) -> str:
                 angle = (f"{r[k]:.1f} ± {r[k + '_err']:.1f}" if math.isfinite(r[k])
                          else "undetermined")
                 cells.append(f"{angle} ({r[amp]:.3f} / {r[amp + '_floor']:.3f})")
-            lines.append(f"| {a:g} | {r['reading']} | {r['strain']:.1f} | " + " | ".join(cells)
-                         + " |")
+            lines.append(f"| {a:g} | {r['reading']} | {r['strain']:.1f} | {r['steady']} | "
+                         + " | ".join(cells) + " |")
     return "\n".join(lines)
 
 

@@ -120,7 +120,8 @@ def test_readings_table_names_each_points_setting_and_its_z(tiny_run_file, tmp_p
 
     mod = script("readings_table")
     columns = {"activity": [0.8, 0.8], "inertial_number": [0.003, 0.003],
-               "strain_averaged": [10.0, 10.0]}
+               "strain_averaged": [10.0, 10.0], "stationary": [1.0, 0.0],
+               "homogeneous": [1.0, 0.0], "banded_share": [0.0, 0.41]}
     for k, _ in mod.SCALARS:
         columns[k], columns[k + "_err"] = [0.10, 0.16], [0.02, 0.02]
     for k, amp, _ in mod.ANGLES:
@@ -133,7 +134,19 @@ def test_readings_table_names_each_points_setting_and_its_z(tiny_run_file, tmp_p
     total_row = next(line for line in out.splitlines() if "barostat.stress = total" in line)
     assert total_row.count("(+2.1)") == len(mod.SCALARS)     # 0.06 / (0.02 sqrt 2)
     assert "undetermined" in out and "5.0 ± 1.0" in total_row
+    assert "| 0.8 | defaults | 10.0 | yes |" in out
+    assert "| banded 41 %; not stationary |" in total_row
     assert (tmp_path / "out" / "table.md").is_file()
+
+
+def test_readings_table_says_which_verdicts_failed_and_which_points_had_none():
+    verdict = script("readings_table").verdict
+    assert verdict({"stationary": "True", "homogeneous": "True", "banded_share": "0.01"}) == "yes"
+    assert verdict({"stationary": "1.0", "homogeneous": "0.0", "banded_share": "0.25"}) == \
+        "banded 25 %"
+    assert verdict({"stationary": "False", "homogeneous": "True"}) == "not stationary"
+    assert verdict({"mu": "0.1"}) == "-"                      # an index from before the verdicts
+    assert verdict({"stationary": "nan", "homogeneous": "nan"}) == "-"
 
 
 def test_viscosity_table_reads_each_point_s_setting_from_its_run_file(tiny_run_file, tmp_path,
