@@ -5,6 +5,8 @@
     python scripts/state_table.py runs/steady --upto 42     # each run's first strain of 42
     python scripts/state_table.py runs/transition --since 12   # each run from strain 12 on
     python scripts/state_table.py runs/steady runs/transition   # several sweeps, one table
+    python scripts/state_table.py runs/quasistatic2 --earlier media/quasistatic_report/index.csv
+                             # beside each run the values an earlier sweep's index has for it
 
 Reads every finished run file ``DIR/points/*.h5`` (:func:`activegran.analysis.states.
 sweep_states`) and writes ``points.csv``, ``table.md`` and ``states.png`` (the states over
@@ -36,7 +38,14 @@ def main(argv=None) -> int:
                         "would have had (the same trajectory), e.g. a campaign's shorter window")
     p.add_argument("--since", type=float, metavar="STRAIN",
                    help="read each run from this strain on (a longer transient)")
+    p.add_argument("--earlier", metavar="INDEX.csv",
+                   help="an earlier sweep's index of the same settings (and N): its mu, phi, "
+                        "delta_Z at each run's I, A and seed in a column of their own")
     args = p.parse_args(argv)
+    if args.earlier and not Path(args.earlier).is_file():
+        print(f"state_table: --earlier {args.earlier} not found: give an index.csv",
+              file=sys.stderr)
+        return 2
     if args.since is not None and not args.since >= 0:
         print(f"state_table: --since must be a strain >= 0, got {args.since}", file=sys.stderr)
         return 2
@@ -55,6 +64,13 @@ def main(argv=None) -> int:
         kept = [r for r in states.read_csv(earlier) if r["file"] not in have]
         print(f"state_table: kept {len(kept)} earlier row(s) of {earlier}", file=sys.stderr)
         rows = sorted(rows + kept, key=states.row_order)
+    if args.earlier:
+        found = states.attach_earlier(rows, args.earlier)
+        with open(args.earlier) as fh:
+            has_n = "particles" in fh.readline().split(",")
+        print(f"state_table: {found} of {len(rows)} run(s) found in {args.earlier}"
+              + ("" if has_n else " (matched on I, A and seed: it has no N column)"),
+              file=sys.stderr)
     table = states.markdown(rows)
     print(table, end="")
     for s in skipped:

@@ -232,6 +232,23 @@ def test_state_table_reads_the_states_of_the_run_files(tiny_run_file, tmp_path, 
     assert mod.main([str(folder), str(other), "-o", str(tmp_path / "both")]) == 0
     assert [r["file"] for r in states.read_csv(tmp_path / "both" / "points.csv")] == ["a.h5",
                                                                                      "b.h5"]
+    # --earlier: an earlier sweep's values beside each run, matched on I, A, seed (and N when
+    # that index has it: an index of another N is not matched)
+    index = tmp_path / "earlier.csv"
+    index.write_text("inertial_number,activity,seed,mu,mu_err,phi,phi_err,delta_z,delta_z_err\n"
+                     "0.1,0.3,1,0.5,0.1,0.6,0.1,0.7,0.1\n"
+                     "0.1,0.5,1,0.123,0.004,0.777,0.002,0.45,0.03\n")
+    capsys.readouterr()
+    assert mod.main([str(folder), "--earlier", str(index)]) == 0
+    out, err = capsys.readouterr()
+    assert "earlier: mu, phi, delta_Z |" in out and "| 0.123 ± 0.004, 0.777 ± 0.002, 0.45 ± 0.03 |" in out
+    assert "1 of 1 run(s) found" in err
+    index.write_text("particles,inertial_number,activity,seed,mu,phi,delta_z\n"
+                     "500,0.1,0.5,1,0.123,0.777,0.45\n")
+    assert mod.main([str(folder), "--earlier", str(index)]) == 0
+    out, err = capsys.readouterr()
+    assert "earlier" not in out and "0 of 1 run(s) found" in err
+    assert mod.main([str(folder), "--earlier", str(tmp_path / "none.csv")]) == 2
 
 
 def test_swim_table_reads_the_windows_of_the_run_files(tiny_run_file, tmp_path, capsys):

@@ -63,7 +63,8 @@ COLUMNS = ("particles", "inertial_number", "activity", "seed", "strain_averaged"
            "band_end", "gas_fraction_max", "homogeneous_strain",
            *(f"homogeneous_{q}{e}" for q in QUANTITIES for e in ("", "_err")),
            "banded_strain", *(f"banded_{q}{e}" for q in QUANTITIES for e in ("", "_err")),
-           "stationary_note", "homogeneous_note", "file")
+           "stationary_note", "homogeneous_note", "file",
+           *(f"earlier_{q}{e}" for q in QUANTITIES for e in ("", "_err")))
 
 
 def sweep_states(directory, upto: float | None = None,
@@ -85,6 +86,31 @@ def sweep_states(directory, upto: float | None = None,
             skipped.append(f"{path.name}: {' '.join(str(exc).split())}")
     rows.sort(key=row_order)
     return rows, skipped
+
+
+def attach_earlier(rows: list[dict], index) -> int:
+    """Give each row the values of an earlier sweep's ``index.csv`` (the same settings run
+    before, e.g. before the verdicts existed) at its inertial number, activity and seed (and N
+    where that index has a ``particles`` column; a sweep index has none, so give one of the
+    same N): ``earlier_Q``, ``earlier_Q_err`` for :data:`QUANTITIES`, NaN where it has no such
+    point.  Returns how many rows found one."""
+    found = {}
+    with open(index, newline="") as fh:
+        for cells in csv.DictReader(fh):
+            key = (float(cells["inertial_number"]), float(cells["activity"]),
+                   int(float(cells.get("seed") or 1)),
+                   int(float(cells["particles"])) if cells.get("particles") else None)
+            found[key] = cells
+    matched = 0
+    for r in rows:
+        key = (float(r["inertial_number"]), float(r["activity"]), int(r["seed"]))
+        cells = found.get(key + (int(r["particles"]),), found.get(key + (None,)))
+        matched += cells is not None
+        for q in QUANTITIES:
+            for e in ("", "_err"):
+                text = (cells or {}).get(q + e, "")
+                r[f"earlier_{q}{e}"] = float(text) if text else np.nan
+    return matched
 
 
 def row_order(r: dict) -> tuple:
@@ -140,12 +166,17 @@ def _pm(r, key, fmt=".3f"):
 
 
 def markdown(rows: list[dict]) -> str:
-    """The table of states: one line per run."""
+    """The table of states: one line per run (and the earlier sweep's values, where
+    :func:`attach_earlier` found any)."""
+    earlier = any(np.isfinite(r.get("earlier_mu", np.nan)) for r in rows)
     lines = ["| N | I | A | seed | strain | stationary | banded share | first band | "
-             "homogeneous: strain, mu, phi, delta_Z | banded: strain, mu, phi, delta_Z |",
-             "|---|---|---|---|---|---|---|---|---|---|"]
+             "homogeneous: strain, mu, phi, delta_Z | banded: strain, mu, phi, delta_Z |"
+             + (" earlier: mu, phi, delta_Z |" if earlier else ""),
+             "|---|---|---|---|---|---|---|---|---|---|" + ("---|" if earlier else "")]
     for r in rows:
         first = r["first_band_strain"]
+        then = (f" {_pm(r, 'earlier_mu')}, {_pm(r, 'earlier_phi')}, "
+                f"{_pm(r, 'earlier_delta_z', '.2f')} |" if earlier else "")
         lines.append(
             f"| {r['particles']} | {r['inertial_number']:g} | {r['activity']:g} | {r['seed']} | "
             f"{r['strain_averaged']:.0f} | {'yes' if r['stationary'] else 'no'} | "
@@ -153,7 +184,7 @@ def markdown(rows: list[dict]) -> str:
             f"{r['homogeneous_strain']:.0f}: {_pm(r, 'homogeneous_mu')}, "
             f"{_pm(r, 'homogeneous_phi')}, {_pm(r, 'homogeneous_delta_z', '.2f')} | "
             f"{r['banded_strain']:.0f}: {_pm(r, 'banded_mu')}, {_pm(r, 'banded_phi')}, "
-            f"{_pm(r, 'banded_delta_z', '.2f')} |")
+            f"{_pm(r, 'banded_delta_z', '.2f')} |" + then)
     return "\n".join(lines) + "\n"
 
 
