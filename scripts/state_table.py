@@ -65,9 +65,7 @@ def main(argv=None) -> int:
         print(f"state_table: kept {len(kept)} earlier row(s) of {earlier}", file=sys.stderr)
         rows = sorted(rows + kept, key=states.row_order)
     if args.earlier:
-        found = states.attach_earlier(rows, args.earlier)
-        with open(args.earlier) as fh:
-            has_n = "particles" in fh.readline().split(",")
+        found, has_n = states.attach_earlier(rows, args.earlier)
         print(f"state_table: {found} of {len(rows)} run(s) found in {args.earlier}"
               + ("" if has_n else " (matched on I, A and seed: it has no N column)"),
               file=sys.stderr)

@@ -88,15 +88,16 @@ def sweep_states(directory, upto: float | None = None,
     return rows, skipped
 
 
-def attach_earlier(rows: list[dict], index) -> int:
+def attach_earlier(rows: list[dict], index) -> tuple[int, bool]:
     """Give each row the values of an earlier sweep's ``index.csv`` (the same settings run
     before, e.g. before the verdicts existed) at its inertial number, activity and seed (and N
     where that index has a ``particles`` column; a sweep index has none, so give one of the
     same N): ``earlier_Q``, ``earlier_Q_err`` for :data:`QUANTITIES`, NaN where it has no such
-    point.  Returns how many rows found one."""
+    point.  Returns how many rows found one, and whether the index has N."""
     found = {}
     with open(index, newline="") as fh:
-        for cells in csv.DictReader(fh):
+        table = csv.DictReader(fh)
+        for cells in table:
             key = (float(cells["inertial_number"]), float(cells["activity"]),
                    int(float(cells.get("seed") or 1)),
                    int(float(cells["particles"])) if cells.get("particles") else None)
@@ -110,7 +111,7 @@ def attach_earlier(rows: list[dict], index) -> int:
             for e in ("", "_err"):
                 text = (cells or {}).get(q + e, "")
                 r[f"earlier_{q}{e}"] = float(text) if text else np.nan
-    return matched
+    return matched, "particles" in (table.fieldnames or ())
 
 
 def row_order(r: dict) -> tuple:
