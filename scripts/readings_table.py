@@ -120,7 +120,7 @@ def main(argv=None) -> int:
     print(f"\n{len(rows)} points done")
     if args.output:
         readings.write_table(args.sweep, args.output, text, len(rows),
-                             "python scripts/readings_table.py runs/readings -o media/readings")
+                             f"python scripts/readings_table.py {args.sweep} -o {args.output}")
     return 0
 
 
