@@ -10,8 +10,11 @@ applied to mu at this one I rather than to the quasi-static mu_c), with the erro
 fit.  That line depends on which points count as falling; ``A_half``, where mu first falls to
 half its passive value (linear between the two activities around it, errors propagated from
 the three mu), places the fall without a fit.  Points whose verdicts say not stationary or not
-homogeneous are left out and listed (points without verdicts are kept).  Writes ``table.md``,
-``a_t_vs_n.png`` and the points (``points.csv``) with -o.
+homogeneous are left out and listed (points without verdicts are kept).  With
+``--keep-short-windows`` a point that is homogeneous and not stationary only because its window
+is too short to test (no drift found: ``stationary_p`` at least the drift test's alpha) is kept
+and listed as such.  Writes ``table.md``, ``a_t_vs_n.png`` and the points (``points.csv``) with
+-o.
 """
 
 from __future__ import annotations
@@ -26,14 +29,27 @@ from pathlib import Path
 import numpy as np
 
 from activegran.analysis.readings import passes
+from activegran.stats import DRIFT_ALPHA
 
 INERTIAL_NUMBER = 0.003
 SHOWN = (0.5, 0.6, 0.7)
 
 
-def read(directory: Path) -> list[dict]:
+def short_window_only(row: dict) -> bool:
+    """Whether an index row fails stationarity only for a window too short to test: no drift
+    found (its smallest drift-test p-value at least :data:`DRIFT_ALPHA`)."""
+    try:
+        p = float(row.get("stationary_p", "nan"))
+    except ValueError:
+        return False
+    return not passes(row.get("stationary", "")) and p >= DRIFT_ALPHA
+
+
+def read(directory: Path, keep_short: bool = False) -> list[dict]:
     """The done points of a sweep directory at I = 3e-3, each with its N (from its run file's
-    config: point ids hash the whole config, so they differ between code versions)."""
+    config: point ids hash the whole config, so they differ between code versions);
+    ``keep_short``: a point not stationary only for a window too short to test is kept
+    (:func:`short_window_only`; ``short_window`` says so)."""
     from activegran.io import read_config_text
 
     index = directory / "index.csv"
@@ -46,14 +62,16 @@ def read(directory: Path) -> list[dict]:
             if not math.isclose(float(row["inertial_number"]), INERTIAL_NUMBER):
                 continue
             config = tomllib.loads(read_config_text(directory / row["file"]))
+            short = keep_short and short_window_only(row)
             why = [f"not {v} ({row.get(f'{v}_note', '')})" for v in ("stationary", "homogeneous")
-                   if not passes(row.get(v, ""))]
+                   if not passes(row.get(v, "")) and not (v == "stationary" and short)]
             out.append(dict(particles=int(config["system"]["particles"]),
                             activity=float(row["activity"]),
                             mu=float(row["mu"]), mu_err=float(row["mu_err"]),
                             delta_z=float(row["delta_z"]), delta_z_err=float(row["delta_z_err"]),
                             strain=float(row["strain_averaged"]),
                             checked="stationary" in row and row["stationary"] != "",
+                            short_window=short and not why,
                             left_out="; ".join(why)))
     return out
 
@@ -150,10 +168,13 @@ def main(argv=None) -> int:
     p.add_argument("campaign", type=Path, nargs="?",
                    help="directory of scripts/sweeps/quasistatic.toml (its N = 1000)")
     p.add_argument("-o", "--output", type=Path, help="write table.md, a_t_vs_n.png, points.csv")
+    p.add_argument("--keep-short-windows", action="store_true",
+                   help="keep the homogeneous points that are not stationary only because the "
+                        "window is too short to test (no drift found), and list them")
     args = p.parse_args(argv)
-    rows = read(args.size)
+    rows = read(args.size, args.keep_short_windows)
     if args.campaign:
-        rows += read(args.campaign)
+        rows += read(args.campaign, args.keep_short_windows)
     if not rows:
         raise SystemExit("size_study: no done points at I = 3e-3 yet")
     kept = [r for r in rows if not r["left_out"]]
@@ -164,6 +185,11 @@ def main(argv=None) -> int:
              f"homogeneous); {unchecked} without verdicts (run before them), kept"]
     notes += [f"* N = {r['particles']}, A = {r['activity']:g}: {r['left_out']}"
               for r in rows if r["left_out"]]
+    short = [r for r in rows if r["short_window"]]
+    if short:
+        notes += [f"{len(short)} kept whose window is too short to test stationarity (no drift "
+                  "found): " + ", ".join(f"N = {r['particles']}, A = {r['activity']:g}"
+                                         for r in short)]
     text += "\n\n" + "\n".join(notes)
     print(text)
     if args.output:

@@ -106,6 +106,35 @@ def test_size_study_reads_n_from_the_run_files_and_finds_a_t(tiny_run_file, tmp_
     assert "| 40 | 0, 0.2, 0.4, 0.6, 0.7 (10) |" in out      # A = 0.5 not in the fit
 
 
+def test_size_study_keeps_short_windows_only_on_request_and_never_a_drift(tiny_run_file,
+                                                                          tmp_path, capsys):
+    """--keep-short-windows keeps a homogeneous point whose window was too short to test (no
+    drift: p >= the drift test's alpha) and still leaves out one that drifts or bands."""
+    from activegran.stats import DRIFT_ALPHA
+
+    a = np.array([0.0, 0.2, 0.4, 0.5, 0.6])
+    p = np.array([0.5, 0.5, 0.3, 0.5, DRIFT_ALPHA / 2])    # A = 0.6 drifts
+    folder = sweep_dir(tmp_path, tiny_run_file, {"a.h5": None},
+                       inertial_number=np.full(a.size, 0.003), activity=a,
+                       mu=0.25 - 0.4 * a, mu_err=np.full(a.size, 0.005),
+                       delta_z=np.zeros(a.size), delta_z_err=np.full(a.size, 0.01),
+                       strain_averaged=np.full(a.size, 10.0),
+                       stationary=(a == 0.0).astype(float), stationary_p=p,
+                       stationary_note=np.where(a == 0.0, "", "too short or drifting"),
+                       homogeneous=(a != 0.5).astype(float))
+    mod = script("size_study")
+    assert [r["left_out"] != "" for r in mod.read(folder)] == [False, True, True, True, True]
+    rows = mod.read(folder, keep_short=True)
+    assert [r["left_out"] != "" for r in rows] == [False, False, False, True, True]
+    assert [r["short_window"] for r in rows] == [False, True, True, False, False]
+    assert "not stationary" in rows[4]["left_out"] and "not homogeneous" in rows[3]["left_out"]
+    assert "not stationary" not in rows[3]["left_out"]    # banded: left out for that alone
+    assert mod.main([str(folder), "--keep-short-windows"]) == 0
+    out = capsys.readouterr().out
+    assert "2 of 5 points left out" in out and "| 40 | 0, 0.2, 0.4 (10) |" in out
+    assert "2 kept whose window is too short to test stationarity" in out
+
+
 def test_readings_table_names_each_points_setting_and_its_z(tiny_run_file, tmp_path, capsys):
     """The setting a point changes is read from its run file's config; z is the difference
     from the defaults' row in combined errors."""
