@@ -28,21 +28,21 @@ from pathlib import Path
 
 import numpy as np
 
+from activegran.analysis import selection
 from activegran.analysis.readings import passes
-from activegran.stats import DRIFT_ALPHA
 
 INERTIAL_NUMBER = 0.003
 SHOWN = (0.5, 0.6, 0.7)
 
 
 def short_window_only(row: dict) -> bool:
-    """Whether an index row fails stationarity only for a window too short to test: no drift
-    found (its smallest drift-test p-value at least :data:`DRIFT_ALPHA`)."""
+    """Whether an index row fails stationarity only for a window too short to test
+    (:func:`activegran.analysis.selection.short_window_only`)."""
     try:
-        p = float(row.get("stationary_p", "nan"))
+        p = float(row.get("stationary_p") or "nan")
     except ValueError:
         return False
-    return not passes(row.get("stationary", "")) and p >= DRIFT_ALPHA
+    return selection.short_window_only(float(passes(row.get("stationary", ""))), p)
 
 
 def read(directory: Path, keep_short: bool = False) -> list[dict]:

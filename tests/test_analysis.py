@@ -726,3 +726,41 @@ def test_since_re_averages_each_point_from_a_later_strain(tiny_run_file, tmp_pat
     args = sub.choices["analyze"].parse_args([str(tmp_path), "--since", "-1"])
     with pytest.raises(AnalyzeError, match="--since must be a strain >= 0, got -1"):
         analyze_main(args)
+
+
+def test_keep_short_windows_keeps_only_homogeneous_points_without_a_drift(tmp_path):
+    """--keep-short-windows: a homogeneous point not stationary only for a short window (its
+    smallest drift p-value >= DRIFT_ALPHA) joins the fits and is listed apart; one with a drift
+    (p < DRIFT_ALPHA) and a banded one with a short window stay out."""
+    from activegran.analysis.cli import add_analyze_parser, analyze_main
+    from activegran.stats import DRIFT_ALPHA
+
+    table = synthetic_index(np.random.default_rng(14), noise=2e-3)
+    n = len(table["activity"])
+    table["point_id"] = np.array([f"p{k:03d}" for k in range(n)])
+    table["stationary"], table["homogeneous"] = np.ones(n), np.ones(n)
+    table["banded_share"], table["stationary_p"] = np.zeros(n), np.full(n, 0.5)
+    short, drift, banded = (int(k) for k in np.flatnonzero(table["activity"] == 0)[:3])
+    table["stationary"][[short, drift, banded]] = 0.0
+    table["stationary_p"][short] = 2 * DRIFT_ALPHA
+    table["stationary_p"][drift] = DRIFT_ALPHA / 2
+    table["stationary_p"][banded] = 2 * DRIFT_ALPHA
+    table["homogeneous"][banded], table["banded_share"][banded] = 0.0, 0.4
+    write_csv(table, tmp_path / "index.csv")
+    strict = analyze(tmp_path, tmp_path / "r1").parameters
+    assert strict["n_points"] == n - 3 and not strict["kept_short_windows"]
+    params = analyze(tmp_path, tmp_path / "r2", keep_short_windows=True).parameters
+    assert params["n_points"] == n - 2
+    assert [r["point_id"] for r in params["kept_short_windows"]] == [f"p{short:03d}"]
+    assert sorted(r["point_id"] for r in params["left_out"]) == sorted(
+        [f"p{drift:03d}", f"p{banded:03d}"])
+    md = (tmp_path / "r2" / "report.md").read_text()
+    assert "## Points kept with a short window" in md and "1 point(s) not stationary only" in md
+    import argparse
+
+    sub = argparse.ArgumentParser().add_subparsers(dest="command")
+    add_analyze_parser(sub)
+    args = sub.choices["analyze"].parse_args([str(tmp_path), "-o", str(tmp_path / "r3"),
+                                              "--keep-short-windows"])
+    assert analyze_main(args) == 0
+    assert "## Points kept with a short window" in (tmp_path / "r3" / "report.md").read_text()

@@ -37,6 +37,10 @@ def add_analyze_parser(subparsers) -> argparse.ArgumentParser:
                    help="average each point from this strain on (its run file: a longer "
                         "transient, e.g. for a point whose verdict says its first part drifts); "
                         "noted as averaged_since")
+    p.add_argument("--keep-short-windows", action="store_true",
+                   help="keep in the fits a homogeneous point that is not stationary only "
+                        "because its window was too short to test (no drift found), listed "
+                        "under 'Points kept with a short window'")
     return p
 
 
@@ -66,7 +70,8 @@ def analyze_main(args) -> int:
     rep = analyze(csv_paths[0] if len(csv_paths) == 1 else csv_paths, out,
                   homogeneous=getattr(args, "homogeneous_only", False),
                   leave=tuple(getattr(args, "leave_out", ())),
-                  since=since)
+                  since=since,
+                  keep_short_windows=getattr(args, "keep_short_windows", False))
     print(f"activegran analyze: {len(rep.files)} files in {rep.out_dir} "
           f"(see {Path(rep.out_dir) / 'report.md'})")
     return 0

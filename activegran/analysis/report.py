@@ -104,18 +104,20 @@ def make_report(index, out_dir, *, rheology: RheologyFits | None = None,
                 normal_stress: NormalStressDifference | None = None,
                 constant_volume: ConstantVolume | None = None,
                 fluidity_limit: FluidityLimit | None = None,
-                correlations: tuple[list, str | None] | None = None) -> Report:
+                correlations: tuple[list, str | None] | None = None,
+                keep_short_windows: bool = False) -> Report:
     """Run the docs/model.md 7 analyses on ``index`` and write the report into ``out_dir``.
 
     ``index`` is anything :func:`load_index` accepts. The keyword arguments are
-    analysis objects configured through their ``__init__`` (defaults when None), and the
+    analysis objects configured through their ``__init__`` (defaults when None), the
     velocity correlations of the run files (:func:`correlation.sweep_correlations`; none
-    when None: an index alone does not reach its run files).
+    when None: an index alone does not reach its run files), and ``keep_short_windows``
+    (:func:`~activegran.analysis.selection.steady_homogeneous`).
     """
     from matplotlib.figure import Figure
 
     everything = load_index(index)
-    selection = steady_homogeneous(everything)
+    selection = steady_homogeneous(everything, keep_short_windows)
     table = selection.rows(everything)           # the fits use steady homogeneous points
     left = selection.rows(everything, keep=False)
     out = Path(out_dir)
@@ -165,6 +167,12 @@ def make_report(index, out_dir, *, rheology: RheologyFits | None = None,
             f"{len(parameters['left_out'])} of {parameters['n_points_all']} points left out of "
             "the fits (not stationary or not homogeneous; hollow in the mu(I) and phi(I) "
             "figures): see 'Points left out'")
+    parameters["kept_short_windows"] = selection.kept_short(everything)
+    if parameters["kept_short_windows"]:
+        parameters["warnings"].append(
+            f"{len(parameters['kept_short_windows'])} point(s) not stationary only for a window "
+            "too short to test, no drift found, kept in the fits (--keep-short-windows): see "
+            "'Points kept with a short window'")
     if selection.unchecked:
         parameters["warnings"].append(
             f"{selection.unchecked} point(s) carry no stationarity or homogeneity verdict (run "
@@ -333,18 +341,26 @@ NORMAL_STRESS_READINGS = ("delta_sigma", "delta_sigma_diff",
 
 
 def _left_out_markdown(p: dict) -> list[str]:
-    rows = p.get("left_out") or []
-    if not rows:
-        return []
-    lines = ["## Points left out", "",
+    lines = []
+    for key, title, text in (
+            ("left_out", "Points left out",
              "Not stationary or not homogeneous (docs/model.md 6, \"Steady and homogeneous\"): "
-             "their averages may mix states, so the fits above do not use them.", "",
-             "| point | I | A | seed | reason |", "|---|---|---|---|---|"]
-    for r in rows:
-        seed = "" if r["seed"] is None else f"{r['seed']:g}"
-        lines.append(f"| {r['point_id']} | {r['inertial_number']:g} | {r['activity']:g} | "
-                     f"{seed} | {r['reason']} |")
-    return lines + [""]
+             "their averages may mix states, so the fits above do not use them."),
+            ("kept_short_windows", "Points kept with a short window",
+             "Homogeneous and not stationary only because their window holds too few "
+             "autocorrelation times to test, with no drift found (--keep-short-windows): the "
+             "fits above use them; their errors are the block errors of a short window.")):
+        rows = p.get(key) or []
+        if not rows:
+            continue
+        lines += [f"## {title}", "", text, "",
+                  "| point | I | A | seed | reason |", "|---|---|---|---|---|"]
+        for r in rows:
+            seed = "" if r["seed"] is None else f"{r['seed']:g}"
+            lines.append(f"| {r['point_id']} | {r['inertial_number']:g} | {r['activity']:g} | "
+                         f"{seed} | {r['reason']} |")
+        lines.append("")
+    return lines
 
 
 def _readings_markdown(p: dict) -> list[str]:
@@ -439,17 +455,19 @@ def leave_out(table: dict, ids, reason: str = "left out on request (--leave-out)
 
 
 def analyze(index_path, out_dir, homogeneous: bool = False, leave: tuple = (),
-            since: float | None = None, **analyses) -> Report:
+            since: float | None = None, keep_short_windows: bool = False,
+            **analyses) -> Report:
     """CLI entry point: ``activegran analyze DIR [DIR ...] -o REPORT_DIR``.
 
     ``index_path`` is the sweep directory (holding ``index.csv``), the CSV itself, or a list of
     them read as one index (:func:`join_indexes`); ``leave``: point ids left out of the fits
     (:func:`leave_out`); ``homogeneous``, ``since``: each point re-averaged from its run file
-    over its homogeneous samples, from that strain on (:func:`reread`); ``analyses`` are
-    passed on to
-    :func:`make_report`. The run files the index names (column ``file``, relative to the
-    index's folder) give the velocity correlations.
+    over its homogeneous samples, from that strain on (:func:`reread`);
+    ``keep_short_windows`` and ``analyses`` are passed on to :func:`make_report`. The run
+    files the index names (column ``file``, relative to the index's folder) give the velocity
+    correlations.
     """
+    analyses["keep_short_windows"] = keep_short_windows
     if isinstance(index_path, Mapping):
         return make_report(load_index(index_path), out_dir, **analyses)
     if isinstance(index_path, (list, tuple)):

@@ -16,11 +16,14 @@ from activegran.analysis.tables import Table, column
 @dataclass(frozen=True)
 class Selection:
     """``keep``: rows the fits use; ``reasons``: per row "" or why it was left out;
-    ``unchecked``: rows without verdicts (an index written before them), kept."""
+    ``unchecked``: rows without verdicts (an index written before them), kept;
+    ``short_windows``: rows kept although not stationary, their window too short to test and
+    no drift found (:func:`short_window_only`), with ``keep_short_windows``."""
 
     keep: np.ndarray
     reasons: tuple[str, ...]
     unchecked: int
+    short_windows: tuple[int, ...] = ()
 
     def rows(self, table: Table, keep: bool = True) -> Table:
         mask = self.keep if keep else ~self.keep
@@ -28,10 +31,17 @@ class Selection:
 
     def left_out(self, table: Table) -> list[dict]:
         """The rows left out: point id, I, A, seed, phi and the reason."""
+        return self._listed(table, np.flatnonzero(~self.keep))
+
+    def kept_short(self, table: Table) -> list[dict]:
+        """The rows kept with a window too short to test, as :meth:`left_out` lists them."""
+        return self._listed(table, self.short_windows)
+
+    def _listed(self, table: Table, rows) -> list[dict]:
         ids = table.get("point_id", np.array([""] * len(self.keep)))
         out = []
         seeds, phi = column(table, "seed"), column(table, "phi")
-        for k in np.flatnonzero(~self.keep):
+        for k in rows:
             out.append({"point_id": str(ids[k]),
                         "inertial_number": float(table["inertial_number"][k]),
                         "activity": float(table["activity"][k]),
@@ -47,15 +57,29 @@ def _text(table: Table, name: str, k: int) -> str:
     return "" if isinstance(v, float) and not np.isfinite(v) else str(v)
 
 
-def steady_homogeneous(table: Table) -> Selection:
+def short_window_only(stationary: float, stationary_p: float) -> bool:
+    """Whether a verdict fails stationarity only for a window too short to test: no drift
+    found, its smallest drift-test p-value at least :data:`~activegran.stats.DRIFT_ALPHA`
+    (docs/model.md 6)."""
+    from activegran.stats import DRIFT_ALPHA
+
+    return bool(np.isfinite(stationary) and stationary < 0.5 and np.isfinite(stationary_p)
+                and stationary_p >= DRIFT_ALPHA)
+
+
+def steady_homogeneous(table: Table, keep_short_windows: bool = False) -> Selection:
     """The rows whose verdicts say stationary and homogeneous; rows without verdicts are kept
     and counted as unchecked; a row with a ``left_out_note`` (set on request, e.g. a point run
-    again elsewhere) is left out with it."""
+    again elsewhere) is left out with it.  ``keep_short_windows``: a homogeneous row that is
+    not stationary only because its window was too short to test (:func:`short_window_only`)
+    is kept too, and listed in ``short_windows``."""
     n = len(table["activity"])
     stationary, homogeneous = column(table, "stationary"), column(table, "homogeneous")
+    p = column(table, "stationary_p")
     keep = np.ones(n, dtype=bool)
     reasons = [""] * n
     unchecked = 0
+    short = []
     for k in range(n):
         asked = _text(table, "left_out_note", k)
         if asked:
@@ -72,11 +96,16 @@ def steady_homogeneous(table: Table) -> Selection:
                                             "of the samples)"))
         if stationary[k] < 0.5:
             note = _text(table, "stationary_note", k)
+            if keep_short_windows and not why and short_window_only(stationary[k], p[k]):
+                short.append(k)
+                reasons[k] = "kept: " + (note or "window too short to test")
+                continue
             why.append("not stationary" + (f" ({note})" if note else ""))
         if why:
             keep[k] = False
             reasons[k] = "; ".join(why)
-    return Selection(keep=keep, reasons=tuple(reasons), unchecked=unchecked)
+    return Selection(keep=keep, reasons=tuple(reasons), unchecked=unchecked,
+                     short_windows=tuple(short))
 
 
 def run_summary(path, homogeneous_only: bool = False, upto: float | None = None,
