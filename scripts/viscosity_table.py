@@ -7,7 +7,8 @@
 Per reading (contact.stiffness, system.aspect, contact.restitution, contact.friction) and
 inertial number: the Newtonian a = mu/I at A = 0.8, mu at every activity (where it falls),
 phi, delta_Z and the study's delta_sigma at A = 0.5, averaged over the seeds that are steady
-and homogeneous, with z against the defaults (:mod:`activegran.analysis.readings`).
+and homogeneous, with z against the defaults (:mod:`activegran.analysis.readings`); below it
+the runs that failed (their latest reason, e.g. an overlap past the engine's gate).
 """
 
 import argparse
@@ -29,6 +30,9 @@ def main(argv=None) -> int:
         print(f"viscosity_table: {exc}", file=sys.stderr)
         return 2
     text = readings.markdown(readings.rows(readings.combine(points)))
+    failed = readings.failed_markdown(readings.failed_points(args.sweep))
+    if failed:
+        text += "\n\n" + failed
     print(text)
     print(f"\n{len(points)} points done")
     if args.output:

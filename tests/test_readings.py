@@ -46,3 +46,30 @@ def test_a_reading_s_row_averages_its_steady_seeds_against_the_defaults(tmp_path
     assert math.isnan(base["a_z"])
     text = readings.markdown(table)
     assert "| contact.stiffness = 1000 | 0.01 | 2.00 ± 0.20 (+" in text and "0.8: 2" in text
+
+
+def test_failed_runs_are_listed_once_each_with_their_latest_reason(tmp_path, tiny_run_file):
+    """A point that failed twice (``.failed-1``, ``.failed-2``) is one row: its latest reason,
+    two attempts, the strain it reached, its reading, I, A and seed from its config."""
+    import shutil
+
+    import h5py
+
+    points = tmp_path / "points"
+    points.mkdir()
+    for n, why in ((1, "first reason"), (2, "grains 1 and 2 overlap by 0.06 d")):
+        path = points / f"I0.1_A0.5_abc.h5.failed-{n}"
+        shutil.copyfile(tiny_run_file, path)
+        with h5py.File(path, "r+") as f:
+            f.attrs["status"], f.attrs["failure"] = "failed", why
+    (points / "I0.1_A0.5_abc.h5.part").write_bytes(b"")      # not a failure: ignored
+    failed = readings.failed_points(tmp_path)
+    assert len(failed) == 1
+    row = failed[0]
+    assert row["attempts"] == 2 and row["reason"] == "grains 1 and 2 overlap by 0.06 d"
+    assert (row["reading"], row["inertial_number"], row["activity"], row["seed"]) == (
+        "defaults", 0.1, 0.5, 1)
+    assert row["strain"] == pytest.approx(0.3, abs=0.01)
+    md = readings.failed_markdown(failed)
+    assert "| defaults | 0.1 | 0.5 | 1 | 0.3 | 2 | grains 1 and 2 overlap" in md
+    assert readings.failed_markdown([]) == ""

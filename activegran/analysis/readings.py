@@ -86,6 +86,52 @@ def read_points(directory: Path, keys=KEYS, config_of=None) -> list[dict]:
     return points
 
 
+def failed_points(directory: Path, keys=KEYS) -> list[dict]:
+    """The sweep's runs that failed (``points/<id>.h5.failed-<n>``, kept by the sweep), one per
+    point, its latest attempt: reading, inertial number, activity, seed, the strain it reached,
+    how many attempts failed and the run's one-line reason."""
+    from activegran.io import RunFileError, as_str, open_run
+
+    latest = {}
+    for path in sorted(Path(directory, "points").glob("*.h5.failed-*")):
+        name, _, n = path.name.rpartition(".failed-")
+        if n.isdigit() and int(n) >= latest.get(name, (0, None))[0]:
+            latest[name] = (int(n), path)
+    out = []
+    for name, (attempts, path) in sorted(latest.items()):
+        try:
+            with open_run(path) as f:
+                config = tomllib.loads(str(as_str(f["parameters/config"][()])))
+                reason = str(f.attrs.get("failure", "")) or "no reason recorded"
+                strain = f["observables"]["strain/value"]
+                reached = float(strain[-1]) if strain.shape[0] else 0.0
+        except (RunFileError, OSError, KeyError, tomllib.TOMLDecodeError) as exc:
+            out.append(dict(point=name, reading="?", inertial_number=math.nan,
+                            activity=math.nan, seed=0, strain=math.nan, attempts=attempts,
+                            reason=f"unreadable: {exc}"))
+            continue
+        flow = config.get("flow", {})
+        out.append(dict(point=name, reading=label(config, keys),
+                        inertial_number=float(flow.get("inertial_number", math.nan)),
+                        activity=float(flow.get("activity", math.nan)),
+                        seed=int(config.get("system", {}).get("seed", 1)), strain=reached,
+                        attempts=attempts, reason=reason))
+    return out
+
+
+def failed_markdown(failed: list[dict]) -> str:
+    """The failed runs as a markdown table ("" when none)."""
+    if not failed:
+        return ""
+    lines = ["Runs that failed (not in the table; their files kept as `points/<id>.h5.failed-<n>`):",
+             "", "| reading | I | A | seed | strain reached | attempts | reason |",
+             "|---|---|---|---|---|---|---|"]
+    for r in failed:
+        lines.append(f"| {r['reading']} | {r['inertial_number']:g} | {r['activity']:g} | "
+                     f"{r['seed']} | {r['strain']:.3g} | {r['attempts']} | {r['reason']} |")
+    return "\n".join(lines)
+
+
 def combine(points: list[dict]) -> dict:
     """``{(reading, I, A): cell}``: each quantity averaged over the steady seeds with the
     combined error; ``seeds`` used, ``left_out`` the seeds that were not steady and
