@@ -161,18 +161,16 @@ def make_report(index, out_dir, *, rheology: RheologyFits | None = None,
         "bracket": [json_number(x) for x in rig_low.bracket],
     }
     parameters["n_points_all"] = len(everything["activity"])
-    parameters["left_out"] = selection.left_out(everything)
-    if parameters["left_out"]:
-        parameters["warnings"].append(
-            f"{len(parameters['left_out'])} of {parameters['n_points_all']} points left out of "
-            "the fits (not stationary or not homogeneous; hollow in the mu(I) and phi(I) "
-            "figures): see 'Points left out'")
-    parameters["kept_short_windows"] = selection.kept_short(everything)
-    if parameters["kept_short_windows"]:
-        parameters["warnings"].append(
-            f"{len(parameters['kept_short_windows'])} point(s) not stationary only for a window "
-            "too short to test, no drift found, kept in the fits (--keep-short-windows): see "
-            "'Points kept with a short window'")
+    for key, rows, what in (
+            ("left_out", selection.left_out(everything),
+             f"of {parameters['n_points_all']} points left out of the fits (not stationary or "
+             "not homogeneous; hollow in the mu(I) and phi(I) figures): see 'Points left out'"),
+            ("kept_short_windows", selection.kept_short(everything),
+             "point(s) not stationary only for a window too short to test, no drift found, "
+             "kept in the fits (--keep-short-windows): see 'Points kept with a short window'")):
+        parameters[key] = rows
+        if rows:
+            parameters["warnings"].append(f"{len(rows)} {what}")
     if selection.unchecked:
         parameters["warnings"].append(
             f"{selection.unchecked} point(s) carry no stationarity or homogeneity verdict (run "
