@@ -15,7 +15,8 @@ from activegran.analysis.tables import Table, column
 
 @dataclass(frozen=True)
 class Selection:
-    """``keep``: rows the fits use; ``reasons``: per row "" or why it was left out;
+    """``keep``: rows the fits use; ``reasons``: per row "" or why it was left out (a row kept
+    with a short window: "kept: " and its note);
     ``unchecked``: rows without verdicts (an index written before them), kept;
     ``short_windows``: rows kept although not stationary, their window too short to test and
     no drift found (:func:`short_window_only`), with ``keep_short_windows``."""
