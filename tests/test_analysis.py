@@ -218,6 +218,25 @@ def test_rigidity_transition_without_a_zero_says_why():
     assert not RigidityTransition().compute([0.0], [0.3]).fit.ok
 
 
+def test_rigidity_transition_with_no_point_on_the_fall_is_only_bracketed():
+    """A plateau at A = 0 and zeros from 0.7 on, nothing between: the hinge's root could be
+    anywhere in (0, 0.7], so A_t is not determined; the bracket is (0, 0.7] (the point at
+    0.7 counts although it is among the two smallest activities) and the fits above the
+    transition start from 0.7.  One point on the fall (0.2 at A = 0.4) determines it."""
+    a = np.array([0.0, 0.7, 0.8, 1.0])
+    rig = RigidityTransition().compute(a, np.array([0.26, 0.0, 0.0, 0.001]), np.full(4, 0.003))
+    assert not rig.fit.ok and np.isnan(rig.a_t) and "no point on its fall" in rig.reason
+    assert rig.bracket == (0.0, 0.7)
+    assert rig.threshold()[0] == 0.7
+    flat = RigidityTransition().compute(np.array([0.0, 0.2, 0.7, 0.8, 1.0]),
+                                        np.array([0.26, 0.25, 0.0, 0.0, 0.0]), np.full(5, 0.003))
+    assert "no point on its fall" in flat.reason          # 0.25 is on the plateau (0.02)
+    a5 = np.array([0.0, 0.2, 0.4, 0.7, 0.8, 1.0])
+    one = RigidityTransition().compute(a5, np.array([0.26, 0.26, 0.13, 0.0, 0.0, 0.0]),
+                                       np.full(6, 0.003))
+    assert one.fit.ok and 0.4 < one.a_t <= 0.7
+
+
 def test_sign_change_located_with_propagated_error():
     a = np.linspace(0, 1, 11)
     crossings = sign_changes(a, -0.3 + 0.8 * a)  # exact root at 0.375

@@ -132,6 +132,13 @@ class RigidityTransition:
             return FitResult.failed(
                 HINGE_NAMES, f"mu_c(A) has not reached zero at the largest activity "
                 f"({a.max():.3g}): the hinge's root {root:.3g} would be an extrapolation", n)
+        top = float(np.mean(m[a == a[0]]))      # mu_c at the smallest activity
+        on_fall = (a > a[0]) & (m > self._zero_floor()) & (m < top - self.plateau_drop)
+        if not on_fall.any():
+            return FitResult.failed(
+                HINGE_NAMES, f"mu_c(A) has no point on its fall (below its value {top:.3g} "
+                f"at A = {a[0]:.3g} by more than {self.plateau_drop:g} and above zero): the "
+                "root could be anywhere between the plateau and the first zero", n)
         self._used = (a > start) & (a < root)
         rng = np.random.default_rng(self.seed)
         boot = []
@@ -178,11 +185,11 @@ class RigidityTransition:
 
     @property
     def bracket(self) -> tuple[float, float]:
-        """``(lo, hi)``: the last activity past the plateau points where ``mu_c`` is above
-        zero and the first where it has reached zero (``A_t`` lies in ``(lo, hi]``); NaN where
-        ``mu_c`` never reaches zero past the plateau."""
+        """``(lo, hi)``: the first activity above the smallest where ``mu_c`` has reached zero
+        and the one before it (``A_t`` lies in ``(lo, hi]``); NaN where ``mu_c`` never reaches
+        zero above the smallest activity."""
         a, m = self._activity, self._mu_c
-        k = np.flatnonzero((m <= self._zero_floor()) & (np.arange(a.size) >= self.plateau_points))
+        k = np.flatnonzero((m <= self._zero_floor()) & (np.arange(a.size) >= 1))
         if k.size == 0:
             return _NAN, _NAN
         return float(a[k[0] - 1]), float(a[k[0]])
