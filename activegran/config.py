@@ -58,8 +58,7 @@ class FlowSection:
 class ContactSection:
     """Linear spring-dashpot + tangential spring + Coulomb (docs/model.md section 3)."""
 
-    stiffness: float = _p(1.0e4, lo=100.0,
-                          doc="k_n [P] (overlaps ~ P d/k_n; 1e3 gives the same mu, a lower delta_Z)")
+    stiffness: float = _p(1.0e4, lo=100.0, doc="k_n [P] (overlaps ~ P d/k_n; 1e3: same mu, lower delta_Z)")
     restitution: float = _p(0.1, lo=0.0, hi=1.0, lo_open=True, doc="normal restitution e")
     stiffness_ratio: float = _p(0.5, lo=0.0, hi=10.0, doc="k_t / k_n")
     friction: float = _p(0.4, lo=0.0, hi=100.0, doc="Coulomb coefficient mu_p")

@@ -460,10 +460,9 @@ def analyze(index_path, out_dir, homogeneous: bool = False, leave: tuple = (),
     ``index_path`` is the sweep directory (holding ``index.csv``), the CSV itself, or a list of
     them read as one index (:func:`join_indexes`); ``leave``: point ids left out of the fits
     (:func:`leave_out`); ``homogeneous``, ``since``: each point re-averaged from its run file
-    over its homogeneous samples, from that strain on (:func:`reread`);
-    ``keep_short_windows`` and ``analyses`` are passed on to :func:`make_report`. The run
-    files the index names (column ``file``, relative to the index's folder) give the velocity
-    correlations.
+    over its homogeneous samples, from that strain on (:func:`reread`); ``keep_short_windows``
+    and ``analyses`` go to :func:`make_report`. The run files the index names (column ``file``,
+    relative to the index's folder) give the velocity correlations.
     """
     analyses["keep_short_windows"] = keep_short_windows
     if isinstance(index_path, Mapping):
